@@ -1,0 +1,1 @@
+//! ROS `camera_calibration` YAML (`ost.yaml`) reader (placeholder until it lands).

@@ -1,0 +1,2 @@
+//! From marker observations to where the pad is: the conventions, the pose candidates, the
+//! level-pad assumption, the choice between candidates and the filter.
