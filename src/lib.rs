@@ -13,6 +13,12 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod cli;
+pub mod control;
 pub mod fiducial;
 pub mod pose;
+pub mod record;
+pub mod runner;
+pub mod sim;
 pub mod types;
+pub mod vehicle;

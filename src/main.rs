@@ -1,1 +1,42 @@
-fn main() {}
+//! Parse the command line, set up logging, run, map errors to exit codes. Nothing else.
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use fiducial_lander::cli::{self, args::Cli};
+use fiducial_lander::vehicle::VehicleError;
+use tracing_subscriber::EnvFilter;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let level = match (cli.quiet, cli.verbose) {
+        (true, _) => "warn",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    match cli::run(&cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if e.chain().any(|c| {
+                matches!(
+                    c.downcast_ref::<VehicleError>(),
+                    Some(VehicleError::Refused { .. })
+                )
+            }) {
+                ExitCode::from(cli::EXIT_VEHICLE_REFUSED)
+            } else if e.chain().any(|c| c.is::<cli::UsageError>()) {
+                ExitCode::from(cli::EXIT_USAGE)
+            } else {
+                ExitCode::from(cli::EXIT_FAILURE)
+            }
+        }
+    }
+}

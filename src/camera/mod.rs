@@ -19,6 +19,8 @@ pub trait FrameSource {
     /// # Errors
     /// When the source is gone or a frame cannot be read.
     fn next_frame(&mut self) -> Result<Option<Frame>, CameraError>;
+    /// Gives a processed frame's buffer back for reuse; sources that cannot reuse drop it.
+    fn recycle(&mut self, _frame: Frame) {}
 }
 
 /// Why a frame source failed.

@@ -1,2 +1,7 @@
 //! From marker observations to where the pad is: the conventions, the pose candidates, the
 //! level-pad assumption, the choice between candidates and the filter.
+
+pub mod ambiguity;
+pub mod filter;
+pub mod frames;
+pub mod level_pad;

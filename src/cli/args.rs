@@ -1,0 +1,85 @@
+//! The command line (clap derive). A flag shares its name with its config field.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::fiducial;
+use crate::pose::ambiguity::AmbiguityRule;
+use crate::sim::link::LatencyProfile;
+use crate::vehicle;
+
+/// Finds a fiducial-marked landing pad, tracks it with a gimbal camera and lands on it.
+#[derive(Debug, Parser)]
+#[command(name = "fiducial-lander", version, about, long_about = None)]
+pub struct Cli {
+    /// More log output on stderr (-v: debug, -vv: trace). RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// Only warnings and errors on stderr.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: CommandArgs,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum CommandArgs {
+    /// Fly one landing (the built-in simulator unless a vehicle is named).
+    Fly(FlyArgs),
+}
+
+/// `fly`: one landing.
+#[derive(Debug, Clone, Args)]
+pub struct FlyArgs {
+    /// The vehicle backend.
+    #[arg(long, value_enum, default_value_t = vehicle::Kind::Sim)]
+    pub backend: vehicle::Kind,
+    /// The fiducial system on the pad.
+    #[arg(long, value_enum, default_value_t = fiducial::Kind::AprilTag48h12)]
+    pub marker: fiducial::Kind,
+    /// Seeds the simulation (render noise, link, wind, sensors).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The pad's yaw, degrees clockwise from facing away from the drone.
+    #[arg(
+        long = "pad-yaw",
+        value_name = "DEG",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub pad_yaw_deg: f64,
+    /// Planar distance from the start to the pad, metres.
+    #[arg(long = "start-distance", value_name = "M", default_value_t = 2.5)]
+    pub start_distance_m: f64,
+    /// The simulated camera link's latency profile.
+    #[arg(long, value_enum, default_value_t = LatencyProfile::Paper)]
+    pub latency: LatencyProfile,
+    /// Steady wind speed from the west (blowing east), m/s; gusts add 30 % of it.
+    #[arg(long = "wind-mps", value_name = "MPS", default_value_t = 0.0)]
+    pub wind_mps: f64,
+    /// How ambiguous marker orientations are resolved.
+    #[arg(long, value_enum, default_value_t = AmbiguityRule::Auto)]
+    pub ambiguity: AmbiguityRule,
+    /// Ignore the camera attitude the vehicle reports (the paper's level-pad-only pipeline).
+    #[arg(long)]
+    pub no_camera_attitude: bool,
+    /// Height above the pad at which the vehicle's own landing takes over, metres
+    /// (default: per marker).
+    #[arg(long = "commit-height-m", value_name = "M")]
+    pub commit_height_m: Option<f64>,
+    /// A camera calibration (ROS ost.yaml) for the simulated camera instead of the DJI Spark's.
+    #[arg(long, value_name = "FILE")]
+    pub camera_calibration: Option<PathBuf>,
+    /// A TOML file of controller settings (the `[control]` table of docs/phases.md).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Write per-frame records (frames.csv) and plots into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub log: Option<PathBuf>,
+    /// Print one JSON object with the outcome on stdout.
+    #[arg(long)]
+    pub json: bool,
+}

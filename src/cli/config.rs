@@ -1,0 +1,63 @@
+//! Settings file + flags -> one validated configuration. Unknown keys are errors, not silently
+//! ignored defaults.
+
+use std::path::Path;
+
+use anyhow::Context;
+use serde::Deserialize;
+
+use crate::control::profile::ControlConfig;
+use crate::fiducial::Kind;
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileConfig {
+    #[serde(default)]
+    control: ControlConfig,
+}
+
+/// The landing-commit height for each marker, metres: as low as its pad stays detectable with
+/// the gimbal pointing down (docs/phases.md).
+pub fn default_commit_height_m(kind: Kind) -> f64 {
+    match kind {
+        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 => 0.4,
+    }
+}
+
+/// Reads the optional settings file and applies the flags that override it.
+///
+/// # Errors
+/// An unreadable or malformed file, an unknown key, or a value out of range (named).
+pub fn control_config(
+    file: Option<&Path>,
+    marker: Kind,
+    commit_height_m: Option<f64>,
+) -> anyhow::Result<ControlConfig> {
+    let (mut cfg, explicit_commit) = match file {
+        None => (ControlConfig::default(), false),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let raw: toml::Table =
+                toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+            let explicit = raw
+                .get("control")
+                .and_then(|c| c.get("commit_height_m"))
+                .is_some();
+            let parsed: FileConfig =
+                toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+            (parsed.control, explicit)
+        }
+    };
+    if !explicit_commit {
+        cfg.commit_height_m = default_commit_height_m(marker);
+    }
+    if let Some(h) = commit_height_m {
+        cfg.commit_height_m = h;
+    }
+    if let Err(e) = cfg.validate() {
+        let where_ = file.map_or_else(|| "flags".to_string(), |p| p.display().to_string());
+        return Err(super::UsageError(format!("{where_}: {e}")).into());
+    }
+    Ok(cfg)
+}

@@ -1,0 +1,243 @@
+//! `fly`: one landing in the built-in simulator, with its outcome as a report.
+
+use std::io::IsTerminal;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use serde::Serialize;
+use tracing::info;
+
+use super::args::FlyArgs;
+use super::config;
+use crate::camera::{calib, CameraModel};
+use crate::fiducial;
+use crate::pose::level_pad::PoseConfig;
+use crate::record::FrameRecord;
+use crate::runner::{self, Clock, RunConfig, StopReason, TruthSource};
+use crate::sim::devices::{FrameTruth, Sim};
+use crate::sim::scenario::Scenario;
+use crate::sim::world::Wind;
+use crate::types::Timestamp;
+
+/// The outcome of one flight, as `--json` prints it.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlyReport {
+    /// The vehicle backend.
+    pub backend: &'static str,
+    /// The fiducial system.
+    pub marker: &'static str,
+    /// The seed.
+    pub seed: u64,
+    /// The latency profile.
+    pub latency: &'static str,
+    /// The pad's yaw, degrees.
+    pub pad_yaw_deg: f64,
+    /// The start distance, metres.
+    pub start_distance_m: f64,
+    /// Touched down (anywhere).
+    pub landed: bool,
+    /// Touched down with the whole footprint on the pad (method.md §3).
+    pub on_pad: bool,
+    /// Horizontal distance from the camera to the pad centre at touchdown, metres.
+    pub touchdown_error_m: Option<f64>,
+    /// Simulated seconds from the start to touchdown.
+    pub time_to_land_s: Option<f64>,
+    /// Why the run ended.
+    pub stop: StopReason,
+    /// The last phase reached.
+    pub final_phase: &'static str,
+    /// Seconds in each phase.
+    pub phase_durations_s: serde_json::Map<String, serde_json::Value>,
+    /// Times the search phase was entered.
+    pub searches: u32,
+    /// Times the pad was lost while tracking it.
+    pub pad_losses: u32,
+    /// Frames processed.
+    pub frames: usize,
+    /// Frames in which the pad was detected.
+    pub detections: usize,
+    /// Fraction of detections whose chosen candidate was wrong (simulator truth).
+    pub wrong_candidate_rate: f64,
+    /// Fraction of consecutive detections whose pad normal jumped by more than 20 deg.
+    pub discontinuity_rate: f64,
+    /// Median detection time per frame, milliseconds (this machine).
+    pub detect_ms_median: f64,
+    /// Median capture-to-command latency, seconds.
+    pub latency_s_median: f64,
+    /// Simulated seconds per wall-clock second.
+    pub sim_speed: f64,
+}
+
+struct SimClock<'a>(&'a Sim);
+impl Clock for SimClock<'_> {
+    fn now(&self) -> Timestamp {
+        self.0.now()
+    }
+}
+struct SimTruth<'a>(&'a Sim);
+impl TruthSource for SimTruth<'_> {
+    fn frame_truth(&self, seq: u64) -> Option<FrameTruth> {
+        self.0.frame_truth(seq)
+    }
+}
+
+/// The scenario the flags describe.
+pub fn scenario(args: &FlyArgs) -> Scenario {
+    let mut s = Scenario::paper(args.marker, args.seed);
+    s.pad_yaw_deg = args.pad_yaw_deg;
+    s.start_distance_m = args.start_distance_m;
+    s.latency = args.latency;
+    if args.wind_mps != 0.0 {
+        s.wind = Wind {
+            steady_en_mps: [args.wind_mps, 0.0],
+            gust_sd_mps: 0.3 * args.wind_mps.abs(),
+            gust_tau_s: 2.0,
+            drift_fraction: 0.1,
+        };
+    }
+    s
+}
+
+/// Flies one landing as the flags say.
+///
+/// # Errors
+/// Bad flags or files (named), or a failure of the detector or the simulated vehicle.
+pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
+    let control =
+        config::control_config(args.config.as_deref(), args.marker, args.commit_height_m)?;
+    let camera = match &args.camera_calibration {
+        Some(path) => {
+            calib::load(path).with_context(|| format!("--camera-calibration {}", path.display()))?
+        }
+        None => CameraModel::spark(),
+    };
+    let scenario = scenario(args);
+    let sim = Sim::new(&scenario, camera.clone()).context("building the simulation")?;
+    let markers = sim.markers();
+    let mut detector = fiducial::build(args.marker, &camera, &markers)
+        .with_context(|| format!("building the {} detector", args.marker))?;
+    let run_config = RunConfig {
+        pose: PoseConfig {
+            ambiguity: args.ambiguity,
+            use_camera_attitude: !args.no_camera_attitude,
+            ..PoseConfig::default()
+        },
+        control,
+        ..RunConfig::default()
+    };
+    let mut source = sim.frame_source();
+    let mut vehicle = sim.vehicle();
+    let show_progress = std::io::stderr().is_terminal() && !args.json;
+    let mut progress = |r: &FrameRecord| {
+        if show_progress && r.seq % 10 == 0 {
+            eprint!(
+                "\r  t = {:6.1} s  {:<15} height {:4.2} m  ",
+                r.time_s, r.phase, r.height_m
+            );
+        }
+    };
+    let wall = Instant::now();
+    info!(
+        backend = args.backend.name(),
+        marker = args.marker.name(),
+        seed = args.seed,
+        "flight starts"
+    );
+    let outcome = runner::run(
+        &mut source,
+        detector.as_mut(),
+        &mut vehicle,
+        &SimClock(&sim),
+        Some(&SimTruth(&sim)),
+        &markers,
+        &run_config,
+        &mut progress,
+    )?;
+    if show_progress {
+        eprintln!();
+    }
+    let wall_s = wall.elapsed().as_secs_f64();
+    if let Some(dir) = &args.log {
+        write_log(dir, &outcome.records)?;
+    }
+    let touchdown = sim.touchdown();
+    let rec = &outcome.records;
+    let detections: Vec<&FrameRecord> = rec.iter().filter(|r| r.detected).collect();
+    let wrong: Vec<bool> = detections
+        .iter()
+        .filter_map(|r| r.candidate_wrong)
+        .collect();
+    let jumps: Vec<bool> = detections.iter().filter_map(|r| r.normal_jump).collect();
+    let mut phase_durations_s = serde_json::Map::new();
+    for (name, d) in outcome.phase_durations_s() {
+        phase_durations_s.insert(name.to_string(), serde_json::json!(d));
+    }
+    let end_s = outcome.end_time.as_secs_f64();
+    Ok(FlyReport {
+        backend: args.backend.name(),
+        marker: args.marker.name(),
+        seed: args.seed,
+        latency: args.latency.name(),
+        pad_yaw_deg: args.pad_yaw_deg,
+        start_distance_m: args.start_distance_m,
+        landed: touchdown.is_some(),
+        on_pad: touchdown.is_some_and(|t| t.on_pad),
+        touchdown_error_m: touchdown.map(|t| t.error_m),
+        time_to_land_s: touchdown.map(|t| t.time_s),
+        stop: outcome.stop,
+        final_phase: outcome.final_phase.name(),
+        phase_durations_s,
+        searches: outcome.counters.searches,
+        pad_losses: outcome.counters.pad_losses,
+        frames: rec.len(),
+        detections: detections.len(),
+        wrong_candidate_rate: fraction(&wrong),
+        discontinuity_rate: fraction(&jumps),
+        detect_ms_median: median(rec.iter().map(|r| r.detect_ms)),
+        latency_s_median: median(rec.iter().map(|r| r.latency_s)),
+        sim_speed: if wall_s > 0.0 { end_s / wall_s } else { 0.0 },
+    })
+}
+
+fn fraction(flags: &[bool]) -> f64 {
+    if flags.is_empty() {
+        0.0
+    } else {
+        flags.iter().filter(|&&b| b).count() as f64 / flags.len() as f64
+    }
+}
+
+fn median(values: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn write_log(_dir: &Path, _records: &[FrameRecord]) -> anyhow::Result<()> {
+    anyhow::bail!("--log is not available yet")
+}
+
+/// A one-line human summary for stderr.
+pub fn summary_line(r: &FlyReport) -> String {
+    match (r.on_pad, r.touchdown_error_m) {
+        (true, Some(e)) => format!(
+            "landed on the pad: {:.3} m from its centre after {:.1} s",
+            e,
+            r.time_to_land_s.unwrap_or(0.0)
+        ),
+        (false, Some(e)) => format!("landed OFF the pad: {:.3} m from its centre", e),
+        _ => format!(
+            "did not land: the run ended in {} ({:?})",
+            r.final_phase, r.stop
+        ),
+    }
+}

@@ -1,0 +1,45 @@
+//! The command line: flags -> validated configuration -> one subcommand. Errors carry context
+//! naming the file, flag or address; `main` maps them to exit codes.
+
+pub mod args;
+pub mod config;
+pub mod fly;
+
+use std::process::ExitCode;
+
+use args::{Cli, CommandArgs};
+
+/// Exit code: the flight did not end on the pad.
+pub const EXIT_NOT_ON_PAD: u8 = 1;
+/// Exit code: bad usage or configuration.
+pub const EXIT_USAGE: u8 = 2;
+/// Exit code: the vehicle refused an operation.
+pub const EXIT_VEHICLE_REFUSED: u8 = 3;
+/// Exit code: an internal or I/O failure.
+pub const EXIT_FAILURE: u8 = 4;
+
+/// Runs the parsed command line.
+///
+/// # Errors
+/// Whatever the subcommand failed with.
+pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
+    match &cli.command {
+        CommandArgs::Fly(a) => {
+            let report = fly::fly(a)?;
+            eprintln!("{}", fly::summary_line(&report));
+            if a.json {
+                println!("{}", serde_json::to_string(&report)?);
+            }
+            Ok(if report.on_pad {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(EXIT_NOT_ON_PAD)
+            })
+        }
+    }
+}
+
+/// A configuration or argument problem (exit code 2), as opposed to a failure while running.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);

@@ -1,0 +1,512 @@
+//! The phase machine of method.md §2, with re-search after the pad is lost.
+//!
+//! The controller works on the pad *predicted to the present* ([`TrackedPad`]), not on the raw
+//! observation, so a 2 s old frame steers as well as a fresh one. With gimbal feedback it points
+//! the camera at the predicted pad; without it falls back to the paper's rate-from-`v` rule.
+
+use std::time::Duration;
+
+use tracing::info;
+
+use super::phase::{self, Dwell, Phase};
+use super::profile::ControlConfig;
+use crate::pose::filter::TrackedPad;
+use crate::pose::frames::wrap_pi;
+use crate::types::{Command, Timestamp, VehicleState};
+
+/// Something only the vehicle can do, requested once on entering a phase.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// Run the backend's automatic takeoff to this height, metres.
+    Takeoff(f64),
+    /// Hand over to the backend's own landing.
+    CommitLanding,
+}
+
+/// What the controller sees each step.
+#[derive(Debug, Clone, Copy)]
+pub struct ControlInput<'a> {
+    /// The run clock.
+    pub now: Timestamp,
+    /// The latest telemetry.
+    pub state: &'a VehicleState,
+    /// The pad predicted to `now`, when tracked.
+    pub pad: Option<&'a TrackedPad>,
+    /// Capture time of the newest frame processed (with or without the pad).
+    pub newest_capture: Timestamp,
+    /// The newest frame showed the pad.
+    pub detected: bool,
+}
+
+/// One step's result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    /// The command, already clamped to the limits.
+    pub command: Command,
+    /// A vehicle action to carry out now.
+    pub action: Option<Action>,
+    /// The phase after this step.
+    pub phase: Phase,
+}
+
+/// Counters for the run's report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControlCounters {
+    /// Times the search phase was entered.
+    pub searches: u32,
+    /// Times the pad was lost while tracking it.
+    pub pad_losses: u32,
+}
+
+/// The phase controller.
+pub struct PhaseController {
+    config: ControlConfig,
+    phase: Phase,
+    started: bool,
+    align_dwell: Dwell,
+    yaw_dwell: Dwell,
+    lost_since: Option<Timestamp>,
+    climbing: bool,
+    sweep_down: bool,
+    sweep_flip_at: Option<Timestamp>,
+    counters: ControlCounters,
+}
+
+impl PhaseController {
+    /// A controller about to take off.
+    pub fn new(config: ControlConfig) -> Self {
+        PhaseController {
+            config,
+            phase: Phase::Takeoff,
+            started: false,
+            align_dwell: Dwell::default(),
+            yaw_dwell: Dwell::default(),
+            lost_since: None,
+            climbing: false,
+            sweep_down: true,
+            sweep_flip_at: None,
+            counters: ControlCounters::default(),
+        }
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The run's counters.
+    pub fn counters(&self) -> ControlCounters {
+        self.counters
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &ControlConfig {
+        &self.config
+    }
+
+    fn enter(&mut self, now: Timestamp, next: Phase) {
+        if next == self.phase {
+            return;
+        }
+        info!(
+            from = self.phase.name(),
+            to = next.name(),
+            t_s = now.as_secs_f64(),
+            "phase change"
+        );
+        if next == Phase::Search {
+            self.counters.searches += 1;
+            self.sweep_flip_at = None;
+        }
+        self.align_dwell.reset();
+        self.yaw_dwell.reset();
+        self.phase = next;
+    }
+
+    /// One control step.
+    pub fn step(&mut self, input: &ControlInput) -> ControlOutput {
+        let cfg = self.config;
+        let now = input.now;
+        let mut action = None;
+        let mut cmd = Command::NEUTRAL;
+        let mut recovery_climb = false;
+        if !self.started {
+            self.started = true;
+            action = Some(Action::Takeoff(cfg.takeoff_height_m));
+        }
+        let lost = match input.pad {
+            Some(pad) => phase::pad_lost(
+                input.newest_capture,
+                pad.last_capture,
+                secs(cfg.lost_after_s),
+            ),
+            None => true,
+        };
+        if phase::touched_down(input.state) && !matches!(self.phase, Phase::Takeoff | Phase::Landed)
+        {
+            // Ground contact before the commit (a descent into the ground) ends the flight too.
+            self.enter(now, Phase::Landed);
+        }
+        match self.phase {
+            Phase::Takeoff => {
+                if phase::takeoff_complete(input.state, cfg.takeoff_height_m, 0.05) {
+                    self.enter(now, Phase::Search);
+                }
+            }
+            Phase::Search => {
+                if input.detected && !lost && !self.climbing {
+                    self.enter(now, Phase::Approach);
+                } else if self.climbing {
+                    cmd.up_mps = cfg.limits.recovery_climb_mps;
+                    recovery_climb = true;
+                    if input.state.height_m >= cfg.takeoff_height_m - 0.05 {
+                        self.climbing = false;
+                    }
+                } else {
+                    cmd = self.search_command(now, input.state);
+                }
+            }
+            Phase::Approach | Phase::YawAlign | Phase::Descent if lost => {
+                let since = *self.lost_since.get_or_insert_with(|| {
+                    self.counters.pad_losses += 1;
+                    info!(phase = self.phase.name(), "pad lost: holding");
+                    now
+                });
+                if now.saturating_since(since) >= secs(cfg.re_search_after_s) {
+                    self.lost_since = None;
+                    self.climbing = input.state.height_m < cfg.min_search_height_m;
+                    self.enter(now, Phase::Search);
+                }
+            }
+            Phase::Approach | Phase::YawAlign | Phase::Descent => {
+                self.lost_since = None;
+                let pad = input.pad.expect("not lost implies tracked");
+                cmd = self.track_command(pad, input.state);
+                self.advance_tracking(now, pad);
+                if self.phase == Phase::LandingCommit {
+                    action = Some(Action::CommitLanding);
+                    cmd = Command::NEUTRAL;
+                }
+            }
+            Phase::LandingCommit => {
+                if phase::touched_down(input.state) {
+                    self.enter(now, Phase::Landed);
+                }
+            }
+            Phase::Landed => {}
+        }
+        ControlOutput {
+            command: cfg.limits.clamp(&cmd, recovery_climb),
+            action,
+            phase: self.phase,
+        }
+    }
+
+    fn advance_tracking(&mut self, now: Timestamp, pad: &TrackedPad) {
+        let cfg = self.config;
+        let planar = pad.target_level_m.xy().norm();
+        let height_above_pad = -pad.target_level_m.z;
+        match self.phase {
+            Phase::Approach => {
+                let near = phase::within_radius(planar, cfg.alignment_radius_m);
+                if self
+                    .align_dwell
+                    .hold(now, near, secs(cfg.alignment_dwell_s))
+                {
+                    self.enter(now, Phase::YawAlign);
+                }
+            }
+            Phase::YawAlign => {
+                if !phase::within_radius(planar, 2.0 * cfg.alignment_radius_m) {
+                    self.enter(now, Phase::Approach);
+                } else {
+                    let ok =
+                        phase::yaw_aligned(self.yaw_error(pad), cfg.yaw_tolerance_deg.to_radians());
+                    if self.yaw_dwell.hold(now, ok, secs(cfg.yaw_dwell_s)) {
+                        self.enter(now, Phase::Descent);
+                    }
+                }
+            }
+            Phase::Descent => {
+                if phase::at_commit_height(height_above_pad, cfg.commit_height_m) {
+                    self.enter(now, Phase::LandingCommit);
+                } else if !phase::within_radius(planar, 2.0 * cfg.alignment_radius_m) {
+                    self.enter(now, Phase::Approach);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The yaw error to correct, reduced by the pad's symmetry.
+    fn yaw_error(&self, pad: &TrackedPad) -> f64 {
+        let n = self.config.yaw_symmetry.max(1) as f64;
+        wrap_pi(pad.yaw_rad * n) / n
+    }
+
+    fn search_command(&mut self, now: Timestamp, state: &VehicleState) -> Command {
+        let cfg = self.config;
+        match state.gimbal_tilt_rad {
+            Some(tilt) => {
+                let tilt_deg = tilt.to_degrees();
+                if tilt_deg <= cfg.gimbal_min_deg + 1.0 {
+                    self.sweep_down = false;
+                } else if tilt_deg >= cfg.gimbal_max_deg - 1.0 {
+                    self.sweep_down = true;
+                }
+            }
+            None => {
+                let flip_at = *self
+                    .sweep_flip_at
+                    .get_or_insert(now + secs(cfg.search_flip_s));
+                if now >= flip_at {
+                    self.sweep_down = !self.sweep_down;
+                    self.sweep_flip_at = Some(now + secs(cfg.search_flip_s));
+                }
+            }
+        }
+        Command {
+            yaw_rate_dps: cfg.search_yaw_rate_dps,
+            gimbal_tilt_rate_dps: if self.sweep_down {
+                -cfg.search_tilt_rate_dps
+            } else {
+                cfg.search_tilt_rate_dps
+            },
+            ..Command::NEUTRAL
+        }
+    }
+
+    fn track_command(&self, pad: &TrackedPad, state: &VehicleState) -> Command {
+        let cfg = self.config;
+        let t = pad.target_level_m;
+        let planar = t.xy().norm();
+        let mut cmd = Command::NEUTRAL;
+        if planar > cfg.deadzone_radius_m {
+            cmd.forward_mps = cfg.planar_gain_per_s * t.y;
+            cmd.right_mps = cfg.planar_gain_per_s * t.x;
+        }
+        cmd.yaw_rate_dps = match self.phase {
+            // Turn towards the pad while it is clearly off to one side; above it the bearing is noise.
+            Phase::Approach if planar > 2.0 * cfg.alignment_radius_m => {
+                cfg.yaw_gain_dps_per_rad * t.x.atan2(t.y)
+            }
+            Phase::Approach => 0.0,
+            _ => cfg.yaw_gain_dps_per_rad * self.yaw_error(pad),
+        };
+        cmd.gimbal_tilt_rate_dps = match state.gimbal_tilt_rad {
+            Some(tilt) => {
+                let want =
+                    t.z.atan2(planar)
+                        .to_degrees()
+                        .clamp(cfg.gimbal_min_deg, cfg.gimbal_max_deg);
+                cfg.tilt_gain_per_s * (want - tilt.to_degrees())
+            }
+            None => -cfg.tilt_gain_dps_per_v * pad.v,
+        };
+        if self.phase == Phase::Descent && planar < cfg.descent_radius_m {
+            let above_commit = -t.z - cfg.commit_height_m;
+            // A little past the commit height so the descent never stalls just above it.
+            cmd.up_mps = -cfg.descent_gain_per_s * (above_commit + 0.1);
+        }
+        cmd
+    }
+}
+
+fn secs(s: f64) -> Duration {
+    Duration::from_secs_f64(s.max(0.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::FlightStatus;
+    use nalgebra::Vector3;
+    use proptest::prelude::*;
+
+    fn state(status: FlightStatus, height_m: f64, tilt_deg: f64) -> VehicleState {
+        VehicleState {
+            time: Timestamp::ZERO,
+            status,
+            height_m,
+            velocity_enu_mps: Vector3::zeros(),
+            heading_rad: 0.0,
+            gimbal_tilt_rad: Some(tilt_deg.to_radians()),
+            level_from_cam: None,
+            accepts_commands: true,
+        }
+    }
+
+    fn pad(target: Vector3<f64>, yaw: f64, seen: f64) -> TrackedPad {
+        TrackedPad {
+            target_level_m: target,
+            yaw_rad: yaw,
+            u: 0.0,
+            v: 0.3,
+            last_capture: Timestamp::from_secs_f64(seen),
+        }
+    }
+
+    /// Runs the controller over a scripted flight: `script(t)` gives the pad and the state.
+    fn fly(
+        script: impl Fn(f64) -> (Option<TrackedPad>, VehicleState),
+        until_s: f64,
+    ) -> (PhaseController, Vec<ControlOutput>) {
+        let mut c = PhaseController::new(ControlConfig::default());
+        let mut out = Vec::new();
+        let mut t = 0.0;
+        while t < until_s {
+            let (p, s) = script(t);
+            let now = Timestamp::from_secs_f64(t);
+            out.push(c.step(&ControlInput {
+                now,
+                state: &s,
+                pad: p.as_ref(),
+                newest_capture: now,
+                detected: p.is_some(),
+            }));
+            t += 0.1;
+        }
+        (c, out)
+    }
+
+    #[test]
+    fn takeoff_is_requested_once_then_search_spins_counterclockwise() {
+        let (c, out) = fly(
+            |t| {
+                (
+                    None,
+                    state(
+                        if t < 2.0 {
+                            FlightStatus::TakingOff
+                        } else {
+                            FlightStatus::Flying
+                        },
+                        (t * 0.6).min(1.2),
+                        -10.0,
+                    ),
+                )
+            },
+            3.0,
+        );
+        assert_eq!(out[0].action, Some(Action::Takeoff(1.2)));
+        assert!(out[1..].iter().all(|o| o.action.is_none()));
+        assert!(out
+            .iter()
+            .filter(|o| o.phase == Phase::Takeoff)
+            .all(|o| o.command.is_neutral()));
+        assert_eq!(c.phase(), Phase::Search);
+        assert!(out.last().expect("ran").command.yaw_rate_dps < 0.0);
+    }
+
+    #[test]
+    fn scripted_landing_visits_every_phase_in_order() {
+        // The pad is found at t = 5 s, 2 m ahead; the script moves the drone as commanded
+        // (perfect, no latency) by shrinking the target with time.
+        let script = |t: f64| {
+            let s = state(
+                if t < 1.0 {
+                    FlightStatus::TakingOff
+                } else {
+                    FlightStatus::Flying
+                },
+                1.2,
+                -40.0,
+            );
+            if t < 5.0 {
+                return (None, s);
+            }
+            let planar = (2.0 - 0.2 * (t - 5.0)).max(0.0);
+            let height = if t > 20.0 {
+                (1.2 - 0.2 * (t - 20.0)).max(0.3)
+            } else {
+                1.2
+            };
+            let yaw = (0.3 - 0.1 * (t - 15.0)).max(0.0).min(0.3);
+            (Some(pad(Vector3::new(0.0, planar, -height), yaw, t)), s)
+        };
+        let (c, out) = fly(script, 30.0);
+        let mut phases: Vec<Phase> = out.iter().map(|o| o.phase).collect();
+        phases.dedup();
+        assert_eq!(
+            phases,
+            [
+                Phase::Takeoff,
+                Phase::Search,
+                Phase::Approach,
+                Phase::YawAlign,
+                Phase::Descent,
+                Phase::LandingCommit
+            ]
+        );
+        assert_eq!(
+            out.iter()
+                .filter(|o| o.action == Some(Action::CommitLanding))
+                .count(),
+            1
+        );
+        assert_eq!(c.counters().searches, 1);
+    }
+
+    #[test]
+    fn lost_pad_holds_then_searches_and_climbs_when_low() {
+        let script = |t: f64| {
+            let s = state(FlightStatus::Flying, 0.6, -80.0);
+            (
+                if t < 1.0 {
+                    Some(pad(Vector3::new(0.0, 0.05, -0.6), 0.0, t))
+                } else {
+                    Some(pad(Vector3::new(0.0, 0.05, -0.6), 0.0, 1.0))
+                },
+                s,
+            )
+        };
+        let mut c = PhaseController::new(ControlConfig::default());
+        c.phase = Phase::Descent;
+        c.started = true;
+        let mut saw_hold = false;
+        let mut t = 0.0;
+        while t < 7.0 {
+            let (p, s) = script(t);
+            let now = Timestamp::from_secs_f64(t);
+            let o = c.step(&ControlInput {
+                now,
+                state: &s,
+                pad: p.as_ref(),
+                newest_capture: now,
+                detected: t < 1.0,
+            });
+            if t > 1.65 && t < 4.5 {
+                assert!(
+                    o.command.is_neutral(),
+                    "holds while lost at {t}: {:?}",
+                    o.command
+                );
+                saw_hold = true;
+            }
+            if t > 4.75 {
+                assert_eq!(o.phase, Phase::Search);
+                assert!(o.command.up_mps > 0.0, "climbs back to search height");
+            }
+            t += 0.1;
+        }
+        assert!(saw_hold);
+        assert_eq!(c.counters().pad_losses, 1);
+    }
+
+    proptest! {
+        #[test]
+        fn tracking_never_climbs_nor_exceeds_limits(e in -5.0f64..5.0, n in -5.0f64..5.0, up in -3.0f64..-0.1,
+                                                    yaw in -3.1f64..3.1, tilt in -85.0f64..0.0, phase_i in 2usize..5) {
+            let mut c = PhaseController::new(ControlConfig::default());
+            c.started = true;
+            c.phase = Phase::ALL[phase_i];
+            let s = state(FlightStatus::Flying, -up, tilt);
+            let p = pad(Vector3::new(e, n, up), yaw, 0.0);
+            let o = c.step(&ControlInput { now: Timestamp::ZERO, state: &s, pad: Some(&p), newest_capture: Timestamp::ZERO, detected: true });
+            let l = ControlConfig::default().limits;
+            prop_assert!(o.command.up_mps <= 0.0);
+            prop_assert!(o.command.forward_mps.abs() <= l.forward_mps + 1e-12 && o.command.right_mps.abs() <= l.right_mps + 1e-12);
+            prop_assert!(o.command.yaw_rate_dps.abs() <= l.yaw_rate_dps && o.command.gimbal_tilt_rate_dps.abs() <= l.gimbal_rate_dps);
+        }
+    }
+}

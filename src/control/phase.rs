@@ -1,0 +1,190 @@
+//! The phases (method.md §2) and their transition guards, each a named pure function.
+
+use std::time::Duration;
+
+use serde::Serialize;
+
+use crate::types::{FlightStatus, Timestamp, VehicleState};
+
+/// The landing sequence's phases, in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// The backend's own automatic takeoff; outputs neutral.
+    Takeoff,
+    /// Spin in place while the gimbal sweeps its tilt.
+    Search,
+    /// Close the planar distance at constant altitude, pad centred.
+    Approach,
+    /// Spin in place to match the pad's yaw.
+    YawAlign,
+    /// Descend over the pad while correcting position.
+    Descent,
+    /// The backend lands by itself.
+    LandingCommit,
+    /// Touched down, motors off.
+    Landed,
+}
+
+impl Phase {
+    /// Every phase, in order.
+    pub const ALL: [Phase; 7] = [
+        Phase::Takeoff,
+        Phase::Search,
+        Phase::Approach,
+        Phase::YawAlign,
+        Phase::Descent,
+        Phase::LandingCommit,
+        Phase::Landed,
+    ];
+
+    /// The name used in records, logs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Takeoff => "takeoff",
+            Phase::Search => "search",
+            Phase::Approach => "approach",
+            Phase::YawAlign => "yaw_align",
+            Phase::Descent => "descent",
+            Phase::LandingCommit => "landing_commit",
+            Phase::Landed => "landed",
+        }
+    }
+
+    /// Phases in which the pad must stay in view.
+    pub fn tracks_pad(self) -> bool {
+        matches!(self, Phase::Approach | Phase::YawAlign | Phase::Descent)
+    }
+}
+
+/// Takeoff is done when the backend reports it flying within `tolerance_m` of the height.
+pub fn takeoff_complete(state: &VehicleState, height_m: f64, tolerance_m: f64) -> bool {
+    state.status == FlightStatus::Flying && state.height_m >= height_m - tolerance_m
+}
+
+/// The pad counts as lost when the newest processed frame was captured more than `lost_after`
+/// after the last frame that showed it. Capture times, not arrival times, so latency alone never
+/// looks like a loss.
+pub fn pad_lost(
+    newest_capture: Timestamp,
+    last_seen_capture: Timestamp,
+    lost_after: Duration,
+) -> bool {
+    newest_capture.saturating_since(last_seen_capture) > lost_after
+}
+
+/// Planar distance inside the alignment radius.
+pub fn within_radius(planar_m: f64, radius_m: f64) -> bool {
+    planar_m <= radius_m
+}
+
+/// Yaw error within tolerance.
+pub fn yaw_aligned(yaw_error_rad: f64, tolerance_rad: f64) -> bool {
+    yaw_error_rad.abs() <= tolerance_rad
+}
+
+/// Height above the pad at or below the marker's commit height.
+pub fn at_commit_height(height_above_pad_m: f64, commit_height_m: f64) -> bool {
+    height_above_pad_m <= commit_height_m
+}
+
+/// The backend reports touchdown with motors off.
+pub fn touched_down(state: &VehicleState) -> bool {
+    state.status == FlightStatus::Landed
+}
+
+/// A condition that must hold continuously for a while.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Dwell {
+    since: Option<Timestamp>,
+}
+
+impl Dwell {
+    /// Feeds the condition at `now`; true once it has held for `needed`.
+    pub fn hold(&mut self, now: Timestamp, condition: bool, needed: Duration) -> bool {
+        if !condition {
+            self.since = None;
+            return false;
+        }
+        let since = *self.since.get_or_insert(now);
+        now.saturating_since(since) >= needed
+    }
+
+    /// Forgets any progress.
+    pub fn reset(&mut self) {
+        self.since = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    fn state(status: FlightStatus, height_m: f64) -> VehicleState {
+        VehicleState {
+            time: Timestamp::ZERO,
+            status,
+            height_m,
+            velocity_enu_mps: Vector3::zeros(),
+            heading_rad: 0.0,
+            gimbal_tilt_rad: None,
+            level_from_cam: None,
+            accepts_commands: true,
+        }
+    }
+
+    #[test]
+    fn takeoff_table() {
+        let cases = [
+            (FlightStatus::OnGround, 0.0, false),
+            (FlightStatus::TakingOff, 1.19, false),
+            (FlightStatus::Flying, 1.0, false),
+            (FlightStatus::Flying, 1.16, true),
+            (FlightStatus::Flying, 1.5, true),
+        ];
+        for (status, h, want) in cases {
+            assert_eq!(
+                takeoff_complete(&state(status, h), 1.2, 0.05),
+                want,
+                "{status:?} {h}"
+            );
+        }
+    }
+
+    #[test]
+    fn lost_table() {
+        let t = Timestamp::from_secs_f64;
+        let lost = Duration::from_millis(500);
+        let cases = [
+            (10.0, 10.0, false),
+            (10.5, 10.0, false),
+            (10.51, 10.0, true),
+            (9.0, 10.0, false),
+        ];
+        for (newest, seen, want) in cases {
+            assert_eq!(pad_lost(t(newest), t(seen), lost), want, "{newest} {seen}");
+        }
+    }
+
+    #[test]
+    fn simple_guard_table() {
+        assert!(within_radius(0.1, 0.1) && !within_radius(0.11, 0.1));
+        assert!(yaw_aligned(-0.05, 0.087) && !yaw_aligned(0.1, 0.087));
+        assert!(at_commit_height(0.4, 0.4) && !at_commit_height(0.41, 0.4));
+        assert!(touched_down(&state(FlightStatus::Landed, 0.0)));
+        assert!(!touched_down(&state(FlightStatus::Landing, 0.1)));
+    }
+
+    #[test]
+    fn dwell_needs_continuity() {
+        let t = Timestamp::from_secs_f64;
+        let need = Duration::from_secs(1);
+        let mut d = Dwell::default();
+        assert!(!d.hold(t(0.0), true, need));
+        assert!(!d.hold(t(0.9), true, need));
+        assert!(!d.hold(t(1.0), false, need));
+        assert!(!d.hold(t(1.5), true, need));
+        assert!(d.hold(t(2.5), true, need));
+    }
+}

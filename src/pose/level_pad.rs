@@ -1,0 +1,160 @@
+//! The pad pose stage: the detected markers of one frame -> one [`PadObservation`].
+//!
+//! It keeps only markers that belong to the pad, forms the pad's two candidates (one member: its
+//! own pair, moved to the pad origin; several: the bundle pose), chooses between them
+//! ([`super::ambiguity`]) and expresses the result in the level frame ([`super::frames`]).
+
+use nalgebra::{Point2, UnitQuaternion, Vector3};
+
+use super::ambiguity::{self, AmbiguityRule, ChoiceReason};
+use super::frames::{self, LevelPad};
+use crate::camera::CameraModel;
+use crate::fiducial::{MarkerObservation, MarkerSpec, PoseCandidate};
+use crate::types::{PadObservation, PadPoseCandidate, Timestamp};
+
+/// Configuration of the pose stage.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseConfig {
+    /// How ambiguous views are resolved.
+    pub ambiguity: AmbiguityRule,
+    /// Reprojection-error ratio above which the lower-error candidate wins outright (τ_amb).
+    pub ambiguity_ratio: f64,
+    /// Use the camera attitude from telemetry when the vehicle reports it.
+    pub use_camera_attitude: bool,
+}
+
+impl Default for PoseConfig {
+    fn default() -> Self {
+        PoseConfig {
+            ambiguity: AmbiguityRule::Auto,
+            ambiguity_ratio: 4.0,
+            use_camera_attitude: true,
+        }
+    }
+}
+
+/// The pose stage's result for one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PadEstimate {
+    /// What goes to the controller.
+    pub observation: PadObservation,
+    /// Which candidate (in the detector's order) was chosen.
+    pub chosen_index: usize,
+    /// What decided it.
+    pub reason: ChoiceReason,
+    /// The chosen pad normal in the optical frame.
+    pub normal_cam: Vector3<f64>,
+}
+
+/// Turns each frame's markers into a pad observation. One per run; keeps the previous choice.
+pub struct PadPoseStage {
+    config: PoseConfig,
+    markers: Vec<MarkerSpec>,
+    camera: CameraModel,
+    previous: Option<UnitQuaternion<f64>>,
+}
+
+fn pad_candidate(c: &PoseCandidate, spec: &MarkerSpec) -> PadPoseCandidate {
+    // p_cam = R (p_pad - offset) + t, so the pad origin sits at t - R offset.
+    let offset = Vector3::new(spec.offset_m.x, spec.offset_m.y, 0.0);
+    PadPoseCandidate {
+        rotation: c.rotation,
+        translation_m: c.translation_m - c.rotation * offset,
+        reprojection_rms_px: c.reprojection_rms_px,
+    }
+}
+
+impl PadPoseStage {
+    /// A stage for a pad made of `markers`, seen by `camera`.
+    pub fn new(config: PoseConfig, markers: &[MarkerSpec], camera: &CameraModel) -> Self {
+        PadPoseStage {
+            config,
+            markers: markers.to_vec(),
+            camera: camera.clone(),
+            previous: None,
+        }
+    }
+
+    /// Forgets the previous choice (after the pad was lost).
+    pub fn reset(&mut self) {
+        self.previous = None;
+    }
+
+    /// The pad in this frame, or `None` when none of its markers was seen.
+    ///
+    /// `level_from_cam` is the camera attitude at capture time, when known.
+    pub fn update(
+        &mut self,
+        capture_time: Timestamp,
+        observations: &[MarkerObservation],
+        level_from_cam: Option<&UnitQuaternion<f64>>,
+    ) -> Option<PadEstimate> {
+        // The largest member in the image carries the most information; bundle fitting over all
+        // members replaces this once available.
+        let mut best: Option<(&MarkerObservation, &MarkerSpec, f64)> = None;
+        let mut members = 0u32;
+        for obs in observations {
+            let Some(spec) = self.markers.iter().find(|m| m.id == obs.id) else {
+                continue;
+            };
+            members += 1;
+            let side = image_extent_px(&obs.image_points);
+            if best.is_none_or(|(_, _, s)| side > s) {
+                best = Some((obs, spec, side));
+            }
+        }
+        let (obs, spec, _) = best?;
+        let candidates = [
+            pad_candidate(&obs.pose_candidates[0], spec),
+            pad_candidate(&obs.pose_candidates[1], spec),
+        ];
+        let attitude = level_from_cam.filter(|_| self.config.use_camera_attitude);
+        let (index, reason) = ambiguity::choose(
+            &candidates,
+            attitude,
+            self.previous.as_ref(),
+            self.config.ambiguity,
+            self.config.ambiguity_ratio,
+        );
+        let chosen = candidates[index];
+        self.previous = Some(chosen.rotation);
+        let lp: LevelPad = match attitude {
+            Some(att) => {
+                frames::level_pad_from_attitude(att, &chosen.rotation, &chosen.translation_m)
+            }
+            None => frames::level_pad_from_marker(&chosen.rotation, &chosen.translation_m),
+        };
+        let centre_px = self
+            .camera
+            .project(&chosen.translation_m)
+            .unwrap_or(Point2::new(
+                self.camera.width as f64 / 2.0,
+                self.camera.height as f64 / 2.0,
+            ));
+        let (u, v) = self.camera.normalised_image_position(&centre_px);
+        Some(PadEstimate {
+            observation: PadObservation {
+                capture_time,
+                position_target: lp.target_level_m,
+                u,
+                v,
+                yaw_rad: lp.yaw_rad,
+                candidates: [chosen, candidates[1 - index]],
+                members,
+            },
+            chosen_index: index,
+            reason,
+            normal_cam: chosen.rotation * Vector3::z(),
+        })
+    }
+}
+
+/// The larger side of the points' bounding box, pixels.
+fn image_extent_px(points: &[Point2<f64>; 4]) -> f64 {
+    let (mut lo, mut hi) = (points[0], points[0]);
+    for p in points {
+        lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    (hi.x - lo.x).max(hi.y - lo.y)
+}

@@ -1,0 +1,41 @@
+//! Per-frame records (provisional: replaced by the records module on merge).
+
+/// One processed frame.
+#[allow(missing_docs)]
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FrameRecord {
+    pub time_s: f64,
+    pub seq: u64,
+    pub capture_time_s: f64,
+    pub phase: &'static str,
+    pub detected: bool,
+    pub markers: u32,
+    pub target_east_m: Option<f64>,
+    pub target_north_m: Option<f64>,
+    pub target_up_m: Option<f64>,
+    pub filtered_east_m: Option<f64>,
+    pub filtered_north_m: Option<f64>,
+    pub filtered_up_m: Option<f64>,
+    pub u: Option<f64>,
+    pub v: Option<f64>,
+    pub yaw_rad: Option<f64>,
+    pub true_east_m: Option<f64>,
+    pub true_north_m: Option<f64>,
+    pub true_up_m: Option<f64>,
+    pub true_yaw_rad: Option<f64>,
+    pub chosen_candidate: Option<u8>,
+    pub candidate_wrong: Option<bool>,
+    pub normal_jump: Option<bool>,
+    pub reprojection_rms_px: Option<f64>,
+    pub other_rms_px: Option<f64>,
+    pub cmd_forward_mps: f64,
+    pub cmd_right_mps: f64,
+    pub cmd_up_mps: f64,
+    pub cmd_yaw_rate_dps: f64,
+    pub cmd_gimbal_tilt_rate_dps: f64,
+    pub height_m: f64,
+    pub heading_deg: f64,
+    pub gimbal_tilt_deg: Option<f64>,
+    pub detect_ms: f64,
+    pub latency_s: f64,
+}

@@ -1,0 +1,388 @@
+//! The simulator as the pipeline sees it: a [`FrameSource`], a [`Vehicle`], a clock and the ground
+//! truth, all views of one shared simulated world advanced by the simulated clock.
+//!
+//! Time advances only when the runner asks for the next frame: the world is stepped to that
+//! frame's delivery time, rendering each frame at its capture time on the way. Every frame goes
+//! through the renderer and, in the runner, the real detector: nothing here hands the pipeline
+//! the true pose. The truth is only for the records and the metrics.
+
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::rc::Rc;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+use crate::camera::{CameraError, CameraModel, FrameSource};
+use crate::pad::{Pad, PadPlacement};
+use crate::pose::frames::{level_from_world, wrap_pi};
+use crate::sim::link::Link;
+use crate::sim::render::Renderer;
+use crate::sim::scenario::Scenario;
+use crate::sim::world::World;
+use crate::types::{Command, FlightStatus, Frame, Timestamp, VehicleState};
+use crate::vehicle::{Vehicle, VehicleError};
+
+/// What really was, when a frame was captured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameTruth {
+    /// The pad centre relative to the camera in the level frame, metres.
+    pub target_level_m: Vector3<f64>,
+    /// The pad's yaw relative to the heading, radians.
+    pub pad_yaw_rad: f64,
+    /// The true `cam_from_pad` rotation.
+    pub cam_from_pad: UnitQuaternion<f64>,
+}
+
+/// The touchdown, judged geometrically (method.md §3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Touchdown {
+    /// When, simulated seconds.
+    pub time_s: f64,
+    /// Horizontal distance from the camera to the pad centre, metres.
+    pub error_m: f64,
+    /// The footprint, turned by the drone's yaw, lies entirely inside the pad's outline.
+    pub on_pad: bool,
+}
+
+struct Pending {
+    deliver_s: f64,
+    frame: Frame,
+}
+
+struct SimState {
+    world: World,
+    camera: CameraModel,
+    renderer: Renderer,
+    pad: Pad,
+    placement: PadPlacement,
+    link: Link,
+    time_s: f64,
+    dt_s: f64,
+    max_time_s: f64,
+    next_capture_s: f64,
+    seq: u64,
+    queue: VecDeque<Pending>,
+    pool: Vec<image::GrayImage>,
+    truths: VecDeque<(u64, FrameTruth)>,
+    touchdown: Option<Touchdown>,
+    velocity_noise: Normal<f64>,
+    rng_world: StdRng,
+    rng_render: StdRng,
+    rng_link: StdRng,
+    rng_sensor: StdRng,
+}
+
+/// The shared simulated world; hand out its views with the accessor methods.
+#[derive(Clone)]
+pub struct Sim {
+    state: Rc<RefCell<SimState>>,
+}
+
+/// Why a scenario could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The pad could not be drawn.
+    #[error("pad: {0}")]
+    Pad(#[from] crate::pad::PadError),
+    /// A scenario value is out of range.
+    #[error("scenario: {0}")]
+    Invalid(String),
+}
+
+impl Sim {
+    /// Builds the world of `scenario`, seen through `camera`.
+    ///
+    /// # Errors
+    /// When the pad cannot be drawn or a value is out of range.
+    pub fn new(scenario: &Scenario, camera: CameraModel) -> Result<Sim, SimError> {
+        if !(scenario.start_distance_m.is_finite() && scenario.start_distance_m > 0.0) {
+            return Err(SimError::Invalid(format!(
+                "start distance {} m must be positive",
+                scenario.start_distance_m
+            )));
+        }
+        if !scenario.pad_yaw_deg.is_finite() {
+            return Err(SimError::Invalid("pad yaw must be finite".into()));
+        }
+        let pad = Pad::new(scenario.marker, &scenario.pad)?;
+        // The pad at the origin, its top edge pointing away from the drone (north) before the
+        // requested turn; the drone due south of it, facing south.
+        let placement = PadPlacement {
+            centre_en_m: [0.0, 0.0],
+            yaw_rad: scenario.pad_yaw_deg.to_radians(),
+        };
+        let world = World::new(
+            scenario.drone,
+            scenario.wind,
+            [0.0, -scenario.start_distance_m],
+            std::f64::consts::PI,
+        );
+        let seed = scenario.seed;
+        let renderer = Renderer::new(
+            camera.clone(),
+            scenario.render,
+            seed ^ 0x9e37_79b9_7f4a_7c15,
+        );
+        let link = Link::new(scenario.latency.params());
+        let velocity_noise = Normal::new(0.0, scenario.velocity_noise_sd_mps.max(0.0))
+            .map_err(|e| SimError::Invalid(format!("velocity noise: {e}")))?;
+        Ok(Sim {
+            state: Rc::new(RefCell::new(SimState {
+                world,
+                camera,
+                renderer,
+                pad,
+                placement,
+                link,
+                time_s: 0.0,
+                dt_s: scenario.physics_dt_s,
+                max_time_s: scenario.max_time_s,
+                next_capture_s: 0.0,
+                seq: 0,
+                queue: VecDeque::new(),
+                pool: Vec::new(),
+                truths: VecDeque::new(),
+                touchdown: None,
+                velocity_noise,
+                rng_world: StdRng::seed_from_u64(seed.wrapping_mul(4) + 1),
+                rng_render: StdRng::seed_from_u64(seed.wrapping_mul(4) + 2),
+                rng_link: StdRng::seed_from_u64(seed.wrapping_mul(4) + 3),
+                rng_sensor: StdRng::seed_from_u64(seed.wrapping_mul(4) + 4),
+            })),
+        })
+    }
+
+    /// The camera view.
+    pub fn frame_source(&self) -> SimCamera {
+        let camera = self.state.borrow().camera.clone();
+        SimCamera {
+            sim: self.clone(),
+            camera,
+        }
+    }
+
+    /// The vehicle view.
+    pub fn vehicle(&self) -> SimVehicle {
+        SimVehicle { sim: self.clone() }
+    }
+
+    /// The simulated time now.
+    pub fn now(&self) -> Timestamp {
+        Timestamp::from_secs_f64(self.state.borrow().time_s)
+    }
+
+    /// The truth at frame `seq`'s capture (kept for the last few seconds of frames).
+    pub fn frame_truth(&self, seq: u64) -> Option<FrameTruth> {
+        self.state
+            .borrow()
+            .truths
+            .iter()
+            .rev()
+            .find(|(s, _)| *s == seq)
+            .map(|(_, t)| *t)
+    }
+
+    /// The touchdown, once it happened.
+    pub fn touchdown(&self) -> Option<Touchdown> {
+        self.state.borrow().touchdown
+    }
+
+    /// The pad's markers, as the detector needs them.
+    pub fn markers(&self) -> Vec<crate::fiducial::MarkerSpec> {
+        self.state.borrow().pad.markers().to_vec()
+    }
+
+    /// The drone's true state.
+    pub fn drone(&self) -> crate::sim::world::DroneState {
+        self.state.borrow().world.drone
+    }
+}
+
+impl SimState {
+    fn advance_to(&mut self, t_s: f64) {
+        while self.time_s < t_s - 1e-12 {
+            let dt = self.dt_s.min(t_s - self.time_s);
+            let before = self.world.drone.status;
+            self.world.step(dt, &mut self.rng_world);
+            self.time_s += dt;
+            if before != FlightStatus::Landed && self.world.drone.status == FlightStatus::Landed {
+                self.touchdown = Some(self.judge_touchdown());
+            }
+        }
+    }
+
+    fn judge_touchdown(&self) -> Touchdown {
+        let cam = self.world.world_from_cam().translation.vector;
+        let c = self.placement.centre_en_m;
+        let half = self.pad.half_width_m();
+        let on_pad = self.world.footprint_corners_en().iter().all(|&[e, n]| {
+            let [x, y] = self.placement.pad_from_world(e, n);
+            x.abs() <= half && y.abs() <= half
+        });
+        Touchdown {
+            time_s: self.time_s,
+            error_m: ((cam.x - c[0]).powi(2) + (cam.y - c[1]).powi(2)).sqrt(),
+            on_pad,
+        }
+    }
+
+    fn truth_now(&self) -> FrameTruth {
+        let world_from_cam = self.world.world_from_cam();
+        let world_from_pad = self.placement.world_from_pad();
+        let heading = self.world.drone.heading_rad;
+        let rel = world_from_pad.translation.vector - world_from_cam.translation.vector;
+        FrameTruth {
+            target_level_m: level_from_world(heading, &rel),
+            pad_yaw_rad: wrap_pi(self.placement.yaw_rad - heading),
+            cam_from_pad: world_from_cam.rotation.inverse() * world_from_pad.rotation,
+        }
+    }
+
+    fn capture(&mut self) {
+        let capture_s = self.next_capture_s;
+        self.next_capture_s += 1.0 / self.link.params().frame_rate_hz;
+        self.seq += 1;
+        let Some(deliver_s) = self.link.deliver(capture_s, &mut self.rng_link) else {
+            return;
+        };
+        let mut image = self.pool.pop().unwrap_or_default();
+        let world_from_cam = self.world.world_from_cam();
+        self.renderer.render(
+            &world_from_cam,
+            &self.pad,
+            &self.placement,
+            &mut self.rng_render,
+            &mut image,
+        );
+        let truth = self.truth_now();
+        self.truths.push_back((self.seq, truth));
+        if self.truths.len() > 256 {
+            self.truths.pop_front();
+        }
+        let frame = Frame {
+            seq: self.seq,
+            capture_time: Timestamp::from_secs_f64(capture_s),
+            image,
+        };
+        self.queue.push_back(Pending { deliver_s, frame });
+    }
+}
+
+/// The simulated camera: frames rendered at capture, delivered after the link's latency.
+pub struct SimCamera {
+    sim: Sim,
+    camera: CameraModel,
+}
+
+impl FrameSource for SimCamera {
+    fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    fn recycle(&mut self, frame: Frame) {
+        // Steady-state rendering then allocates nothing.
+        self.sim.state.borrow_mut().pool.push(frame.image);
+    }
+
+    fn next_frame(&mut self) -> Result<Option<Frame>, CameraError> {
+        let mut s = self.sim.state.borrow_mut();
+        loop {
+            let landed_for = s.touchdown.map(|t| s.time_s - t.time_s);
+            if s.time_s >= s.max_time_s || landed_for.is_some_and(|d| d > 1.0) {
+                return Ok(None);
+            }
+            let due = s.queue.front().map(|p| p.deliver_s);
+            match due {
+                Some(at) if at <= s.next_capture_s => {
+                    s.advance_to(at);
+                    let mut newest = s.queue.pop_front().expect("front exists");
+                    // Latest wins: anything else already delivered is dropped.
+                    while s.queue.front().is_some_and(|p| p.deliver_s <= s.time_s) {
+                        let older = std::mem::replace(
+                            &mut newest,
+                            s.queue.pop_front().expect("front exists"),
+                        );
+                        s.pool.push(older.frame.image);
+                    }
+                    return Ok(Some(newest.frame));
+                }
+                _ => {
+                    let at = s.next_capture_s;
+                    s.advance_to(at);
+                    s.capture();
+                }
+            }
+        }
+    }
+}
+
+/// The simulated vehicle: the world's drone, with noisy velocity telemetry.
+pub struct SimVehicle {
+    sim: Sim,
+}
+
+impl Vehicle for SimVehicle {
+    fn state(&mut self) -> Result<VehicleState, VehicleError> {
+        let mut guard = self.sim.state.borrow_mut();
+        let s = &mut *guard;
+        let d = s.world.drone;
+        let noise = Vector3::from_fn(|_, _| s.velocity_noise.sample(&mut s.rng_sensor));
+        Ok(VehicleState {
+            time: Timestamp::from_secs_f64(s.time_s),
+            status: d.status,
+            height_m: d.position_m.z,
+            velocity_enu_mps: d.velocity_mps + noise,
+            heading_rad: d.heading_rad,
+            gimbal_tilt_rad: Some(d.gimbal_tilt_rad),
+            level_from_cam: Some(s.world.level_from_cam()),
+            accepts_commands: true,
+        })
+    }
+
+    fn send(&mut self, cmd: &Command) -> Result<(), VehicleError> {
+        if !cmd.is_finite() {
+            return Err(VehicleError::InvalidCommand(*cmd));
+        }
+        self.sim.state.borrow_mut().world.set_command(*cmd);
+        Ok(())
+    }
+
+    fn takeoff(&mut self, height_m: f64) -> Result<(), VehicleError> {
+        let mut s = self.sim.state.borrow_mut();
+        if s.world.start_takeoff(height_m) {
+            Ok(())
+        } else {
+            Err(VehicleError::Refused {
+                vehicle: "sim".into(),
+                what: "takeoff",
+                reason: format!("drone is {:?}", s.world.drone.status),
+            })
+        }
+    }
+
+    fn commit_landing(&mut self) -> Result<(), VehicleError> {
+        let mut s = self.sim.state.borrow_mut();
+        s.world.set_command(Command::NEUTRAL);
+        if s.world.start_landing() {
+            Ok(())
+        } else {
+            Err(VehicleError::Refused {
+                vehicle: "sim".into(),
+                what: "landing",
+                reason: format!("drone is {:?}", s.world.drone.status),
+            })
+        }
+    }
+
+    fn stop(&mut self) -> Result<(), VehicleError> {
+        self.sim
+            .state
+            .borrow_mut()
+            .world
+            .set_command(Command::NEUTRAL);
+        Ok(())
+    }
+}

@@ -1,0 +1,366 @@
+//! The simulated drone and its gimbal: velocity setpoints followed with a first-order lag under
+//! acceleration and speed limits, yaw-rate lag, tilt from acceleration, ground contact, the
+//! backend's automatic takeoff and landing, optional wind. Pure and deterministic: randomness
+//! (gusts) comes from the `StdRng` passed in.
+//!
+//! The design decision a reader would question: the gimbal is a two-axis stabilised one (like the
+//! DJI Spark's), so body pitch and roll do not reach the camera; only heading and tilt do. The
+//! body tilt is still simulated, for the camera's lever arm and the records.
+
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::pose::frames::{level_from_cam_for_tilt, world_from_level};
+use crate::types::{Command, FlightStatus};
+
+/// Standard gravity, m/s^2.
+pub const GRAVITY_MPS2: f64 = 9.80665;
+
+/// The airframe's response.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DroneParams {
+    /// Velocity response time constant, seconds.
+    pub velocity_tau_s: f64,
+    /// Largest acceleration, m/s^2.
+    pub max_accel_mps2: f64,
+    /// Largest speed, m/s.
+    pub max_speed_mps: f64,
+    /// Yaw-rate response time constant, seconds.
+    pub yaw_tau_s: f64,
+    /// Automatic takeoff climb rate, m/s.
+    pub takeoff_climb_mps: f64,
+    /// Automatic landing descent rate, m/s.
+    pub autoland_descent_mps: f64,
+    /// Side of the square footprint, metres (DJI Spark: 0.143).
+    pub footprint_m: f64,
+    /// Camera position in the body frame (forward, right, down), metres.
+    pub camera_offset_frd_m: Vector3<f64>,
+    /// Gimbal tilt limits, radians (DJI Spark: -85 deg to 0).
+    pub gimbal_min_rad: f64,
+    /// Gimbal tilt limits, radians.
+    pub gimbal_max_rad: f64,
+    /// Largest gimbal tilt rate, rad/s.
+    pub gimbal_max_rate_rps: f64,
+}
+
+impl DroneParams {
+    /// A DJI Spark-like quadcopter.
+    pub fn spark() -> Self {
+        DroneParams {
+            velocity_tau_s: 0.35,
+            max_accel_mps2: 3.0,
+            max_speed_mps: 5.0,
+            yaw_tau_s: 0.15,
+            takeoff_climb_mps: 0.6,
+            autoland_descent_mps: 0.4,
+            footprint_m: 0.143,
+            camera_offset_frd_m: Vector3::new(0.04, 0.0, 0.02),
+            gimbal_min_rad: (-85f64).to_radians(),
+            gimbal_max_rad: 0.0,
+            gimbal_max_rate_rps: 90f64.to_radians(),
+        }
+    }
+}
+
+/// Wind: a steady part plus gusts (an Ornstein-Uhlenbeck process), as the drift it causes.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Wind {
+    /// Steady wind (east, north), m/s.
+    pub steady_en_mps: [f64; 2],
+    /// Gust standard deviation, m/s.
+    pub gust_sd_mps: f64,
+    /// Gust correlation time, seconds.
+    pub gust_tau_s: f64,
+    /// The fraction of the wind speed the velocity controller fails to reject.
+    pub drift_fraction: f64,
+}
+
+/// The drone's true state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DroneState {
+    /// Position of the body centre in the world (east, north, up), metres.
+    pub position_m: Vector3<f64>,
+    /// Velocity in the world, m/s.
+    pub velocity_mps: Vector3<f64>,
+    /// Heading, radians, 0 = north, + clockwise.
+    pub heading_rad: f64,
+    /// Yaw rate, rad/s, + clockwise.
+    pub yaw_rate_rps: f64,
+    /// Body pitch (nose up +) and roll (right down +) from acceleration, radians.
+    pub pitch_roll_rad: [f64; 2],
+    /// Gimbal tilt relative to the horizon, radians, 0 forward, negative down.
+    pub gimbal_tilt_rad: f64,
+    /// Flight sequence.
+    pub status: FlightStatus,
+}
+
+/// The drone, its gimbal and the air, advanced in fixed steps.
+#[derive(Debug, Clone)]
+pub struct World {
+    /// Airframe parameters.
+    pub params: DroneParams,
+    /// Wind model.
+    pub wind: Wind,
+    /// True state.
+    pub drone: DroneState,
+    command: Command,
+    takeoff_height_m: f64,
+    gust_en_mps: [f64; 2],
+}
+
+impl World {
+    /// A drone on the ground at `east_north_m`, facing `heading_rad`, gimbal level.
+    pub fn new(params: DroneParams, wind: Wind, east_north_m: [f64; 2], heading_rad: f64) -> Self {
+        World {
+            params,
+            wind,
+            drone: DroneState {
+                position_m: Vector3::new(east_north_m[0], east_north_m[1], 0.0),
+                velocity_mps: Vector3::zeros(),
+                heading_rad,
+                yaw_rate_rps: 0.0,
+                pitch_roll_rad: [0.0, 0.0],
+                gimbal_tilt_rad: 0.0,
+                status: FlightStatus::OnGround,
+            },
+            command: Command::NEUTRAL,
+            takeoff_height_m: 0.0,
+            gust_en_mps: [0.0, 0.0],
+        }
+    }
+
+    /// The command in force (body velocities and rates); ignored outside `Flying`.
+    pub fn set_command(&mut self, cmd: Command) {
+        self.command = cmd;
+    }
+
+    /// Starts the automatic takeoff. Returns false when not on the ground.
+    pub fn start_takeoff(&mut self, height_m: f64) -> bool {
+        if self.drone.status != FlightStatus::OnGround {
+            return false;
+        }
+        self.takeoff_height_m = height_m;
+        self.drone.status = FlightStatus::TakingOff;
+        true
+    }
+
+    /// Starts the automatic landing. Returns false when not airborne.
+    pub fn start_landing(&mut self) -> bool {
+        match self.drone.status {
+            FlightStatus::Flying | FlightStatus::TakingOff => {
+                self.drone.status = FlightStatus::Landing;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Advances by `dt_s` seconds.
+    pub fn step(&mut self, dt_s: f64, rng: &mut StdRng) {
+        let p = self.params;
+        let d = &mut self.drone;
+        let airborne = matches!(
+            d.status,
+            FlightStatus::TakingOff | FlightStatus::Flying | FlightStatus::Landing
+        );
+        if !airborne {
+            d.velocity_mps = Vector3::zeros();
+            d.yaw_rate_rps = 0.0;
+            return;
+        }
+        let (target, yaw_rate_target, tilt_rate) = match d.status {
+            FlightStatus::TakingOff => (Vector3::new(0.0, 0.0, p.takeoff_climb_mps), 0.0, 0.0),
+            FlightStatus::Landing => (Vector3::new(0.0, 0.0, -p.autoland_descent_mps), 0.0, 0.0),
+            _ => {
+                let c = self.command;
+                let planar = world_from_level(
+                    d.heading_rad,
+                    &Vector3::new(c.right_mps, c.forward_mps, 0.0),
+                );
+                (
+                    Vector3::new(planar.x, planar.y, c.up_mps),
+                    c.yaw_rate_dps.to_radians(),
+                    c.gimbal_tilt_rate_dps.to_radians(),
+                )
+            }
+        };
+        // Wind: steady plus an OU gust; the velocity loop leaves a fraction of it as drift.
+        let w = self.wind;
+        if w.gust_sd_mps > 0.0 && w.gust_tau_s > 0.0 {
+            let a = (-dt_s / w.gust_tau_s).exp();
+            for g in &mut self.gust_en_mps {
+                let n: f64 = StandardNormal.sample(rng);
+                *g = a * *g + w.gust_sd_mps * (1.0 - a * a).sqrt() * n;
+            }
+        }
+        let drift = Vector3::new(
+            (w.steady_en_mps[0] + self.gust_en_mps[0]) * w.drift_fraction,
+            (w.steady_en_mps[1] + self.gust_en_mps[1]) * w.drift_fraction,
+            0.0,
+        );
+        let mut accel = (target + drift - d.velocity_mps) / p.velocity_tau_s;
+        if accel.norm() > p.max_accel_mps2 {
+            accel *= p.max_accel_mps2 / accel.norm();
+        }
+        d.velocity_mps += accel * dt_s;
+        if d.velocity_mps.norm() > p.max_speed_mps {
+            d.velocity_mps *= p.max_speed_mps / d.velocity_mps.norm();
+        }
+        d.position_m += d.velocity_mps * dt_s;
+        // Tilt from the horizontal acceleration, in the body frame.
+        let a_body = crate::pose::frames::level_from_world(d.heading_rad, &accel);
+        d.pitch_roll_rad = [
+            -(a_body.y / GRAVITY_MPS2).atan(),
+            (a_body.x / GRAVITY_MPS2).atan(),
+        ];
+        d.yaw_rate_rps += (yaw_rate_target - d.yaw_rate_rps) * (dt_s / p.yaw_tau_s).min(1.0);
+        d.heading_rad = crate::pose::frames::wrap_pi(d.heading_rad + d.yaw_rate_rps * dt_s);
+        let rate = tilt_rate.clamp(-p.gimbal_max_rate_rps, p.gimbal_max_rate_rps);
+        d.gimbal_tilt_rad =
+            (d.gimbal_tilt_rad + rate * dt_s).clamp(p.gimbal_min_rad, p.gimbal_max_rad);
+
+        if d.status == FlightStatus::TakingOff && d.position_m.z >= self.takeoff_height_m {
+            d.status = FlightStatus::Flying;
+        }
+        if d.position_m.z <= 0.0 && d.velocity_mps.z <= 0.0 {
+            // Ground contact: a descent into the ground is a touchdown; the motors stop.
+            d.position_m.z = 0.0;
+            if d.status != FlightStatus::TakingOff {
+                d.status = FlightStatus::Landed;
+                d.velocity_mps = Vector3::zeros();
+                d.yaw_rate_rps = 0.0;
+            }
+        }
+    }
+
+    /// The camera's pose: optical frame (x right, y down, z forward) to world.
+    pub fn world_from_cam(&self) -> Isometry3<f64> {
+        let d = &self.drone;
+        let o = self.params.camera_offset_frd_m;
+        let offset = world_from_level(d.heading_rad, &Vector3::new(o.y, o.x, -o.z));
+        let world_from_level_rot =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -d.heading_rad);
+        let rotation = world_from_level_rot * level_from_cam_for_tilt(d.gimbal_tilt_rad);
+        Isometry3::from_parts(Translation3::from(d.position_m + offset), rotation)
+    }
+
+    /// The camera's attitude relative to the heading-turned level frame.
+    pub fn level_from_cam(&self) -> UnitQuaternion<f64> {
+        level_from_cam_for_tilt(self.drone.gimbal_tilt_rad)
+    }
+
+    /// The four corners of the footprint on the ground (east, north), metres.
+    pub fn footprint_corners_en(&self) -> [[f64; 2]; 4] {
+        let h = self.params.footprint_m / 2.0;
+        let d = &self.drone;
+        [(-h, -h), (h, -h), (h, h), (-h, h)].map(|(r, f)| {
+            let w = world_from_level(d.heading_rad, &Vector3::new(r, f, 0.0));
+            [d.position_m.x + w.x, d.position_m.y + w.y]
+        })
+    }
+}
+
+/// The rotation of a heading, for callers that want a matrix.
+pub fn heading_rotation(heading_rad: f64) -> Rotation3<f64> {
+    Rotation3::from_axis_angle(&Vector3::z_axis(), -heading_rad)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn flying() -> World {
+        let mut w = World::new(DroneParams::spark(), Wind::default(), [0.0, 0.0], 0.0);
+        w.drone.status = FlightStatus::Flying;
+        w.drone.position_m.z = 1.2;
+        w
+    }
+
+    #[test]
+    fn takeoff_climbs_to_the_height_then_flies() {
+        let mut w = World::new(DroneParams::spark(), Wind::default(), [0.0, 0.0], 0.0);
+        let mut rng = StdRng::seed_from_u64(1);
+        assert!(w.start_takeoff(1.2));
+        for _ in 0..2000 {
+            w.step(0.005, &mut rng);
+        }
+        assert_eq!(w.drone.status, FlightStatus::Flying);
+        assert!(
+            (w.drone.position_m.z - 1.2).abs() < 0.1,
+            "{}",
+            w.drone.position_m.z
+        );
+    }
+
+    #[test]
+    fn forward_command_moves_along_the_heading_with_lag() {
+        let mut w = flying();
+        w.drone.heading_rad = std::f64::consts::FRAC_PI_2; // east
+        let mut rng = StdRng::seed_from_u64(1);
+        w.set_command(Command {
+            forward_mps: 0.2,
+            ..Command::NEUTRAL
+        });
+        w.step(0.005, &mut rng);
+        assert!(
+            w.drone.velocity_mps.x > 0.0 && w.drone.velocity_mps.x < 0.01,
+            "lags"
+        );
+        for _ in 0..1000 {
+            w.step(0.005, &mut rng);
+        }
+        assert!((w.drone.velocity_mps.x - 0.2).abs() < 1e-3 && w.drone.velocity_mps.y.abs() < 1e-9);
+    }
+
+    #[test]
+    fn yaw_and_gimbal_follow_rates_within_limits() {
+        let mut w = flying();
+        let mut rng = StdRng::seed_from_u64(1);
+        w.set_command(Command {
+            yaw_rate_dps: 10.0,
+            gimbal_tilt_rate_dps: -20.0,
+            ..Command::NEUTRAL
+        });
+        for _ in 0..2000 {
+            w.step(0.005, &mut rng);
+        }
+        assert!(
+            (w.drone.heading_rad.to_degrees() - 98.5).abs() < 1.0,
+            "{}",
+            w.drone.heading_rad.to_degrees()
+        );
+        assert!(
+            (w.drone.gimbal_tilt_rad.to_degrees() + 85.0).abs() < 1e-9,
+            "stops at the limit"
+        );
+    }
+
+    #[test]
+    fn landing_touches_down_and_stops_the_motors() {
+        let mut w = flying();
+        let mut rng = StdRng::seed_from_u64(1);
+        assert!(w.start_landing());
+        for _ in 0..2000 {
+            w.step(0.005, &mut rng);
+        }
+        assert_eq!(w.drone.status, FlightStatus::Landed);
+        assert_eq!(w.drone.position_m.z, 0.0);
+    }
+
+    #[test]
+    fn camera_looks_along_the_heading() {
+        let mut w = flying();
+        w.drone.heading_rad = std::f64::consts::FRAC_PI_2;
+        let cam = w.world_from_cam();
+        let z = cam.rotation * Vector3::z();
+        assert!((z - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-9, "{z:?}");
+        w.drone.gimbal_tilt_rad = -std::f64::consts::FRAC_PI_2;
+        let up_in_image = w.world_from_cam().rotation * -Vector3::y();
+        assert!(
+            (up_in_image - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-9,
+            "image top is forward"
+        );
+    }
+}
