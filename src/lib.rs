@@ -16,6 +16,7 @@ pub mod camera;
 pub mod cli;
 pub mod control;
 pub mod fiducial;
+pub mod pad;
 pub mod pose;
 pub mod record;
 pub mod runner;
