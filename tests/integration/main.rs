@@ -1,0 +1,9 @@
+//! The one integration-test binary: one module per area.
+
+mod cli;
+mod landing;
+
+/// The release binary under test.
+pub fn binary() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_fiducial-lander"))
+}
