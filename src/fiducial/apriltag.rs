@@ -1,28 +1,318 @@
-//! AprilTag detection through the C library (placeholder until the detector lands).
+//! AprilTag detection through the AprilTag 3 C library (apriltag-sys, bundled source), with both
+//! IPPE pose candidates per tag (fiducials.md §9, §10).
+//!
+//! It owns the library's detector and family objects, their configuration and lifetime, the
+//! half-pixel corner shift (§10.1), undistortion of the corners and the per-tag IPPE pair. It
+//! refuses to choose between the candidates beyond ordering them by reprojection error (§10.3 is
+//! the pose stage's), and ignores tags that are not members of the pad.
+//!
+//! Design decision: the frame's pixels are lent to the C library in place (an `image_u8_t`
+//! pointing at the frame buffer) rather than copied per frame. The library writes to its input
+//! only when it blurs without decimating (`quad_sigma != 0` with `quad_decimate <= 1`); only in
+//! that configuration the detector keeps a private copy, sized when it is built.
 
-use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec};
+use std::ptr::NonNull;
+
+use apriltag_sys as sys;
+use nalgebra::Point2;
+
+use super::tag_family::BuiltinFamily;
+use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec, PoseCandidate};
 use crate::camera::CameraModel;
+use crate::pose::ippe::ippe_square;
 use crate::types::Frame;
 
-/// Detects AprilTags of one family with the C library.
-pub struct AprilTagDetector {
-    kind: Kind,
+/// The C library puts pixel centres at (i + 0.5, j + 0.5); OpenCV at (i, j) (fiducials.md §10.1).
+pub const LIBRARY_PIXEL_OFFSET_PX: f64 = 0.5;
+
+/// Largest quick-decode table we let the library allocate, bytes. tagCustom48h12 with 2
+/// corrected bits needs over 4 GiB (fiducials.md §8.1); with 1 bit about 0.1 GiB.
+pub const MAX_DECODE_TABLE_BYTES: u64 = 1 << 30;
+
+/// Bytes per entry of the library's quick-decode table (`struct quick_decode_entry`: u64, u16,
+/// u8, u8).
+const DECODE_ENTRY_BYTES: u64 = 16;
+
+/// Most worker threads we accept.
+pub const MAX_THREADS: u32 = 64;
+
+/// Detector settings (fiducials.md §9). The defaults are the study's: full-resolution quads,
+/// no blur, edge refinement on, 1 corrected bit, one thread.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AprilTagConfig {
+    /// Worker threads inside the library (default 1; the study used 4).
+    pub nthreads: u32,
+    /// Decimation of the image for quad finding, >= 1 (default 1.0, the library's 2.0).
+    pub quad_decimate: f32,
+    /// Gaussian blur (> 0) or sharpening (< 0) sigma before thresholding, pixels (default 0).
+    pub quad_sigma: f32,
+    /// Refine quad edges against the full-resolution gradient (default true).
+    pub refine_edges: bool,
+    /// Sharpening of the decoded bit samples (default 0.25).
+    pub decode_sharpening: f64,
+    /// Bit errors corrected when decoding, 0..=3 (default 1; 2 bits for 48h12 needs > 2 GiB).
+    pub bits_corrected: u32,
 }
 
+impl Default for AprilTagConfig {
+    fn default() -> Self {
+        AprilTagConfig {
+            nthreads: 1,
+            quad_decimate: 1.0,
+            quad_sigma: 0.0,
+            refine_edges: true,
+            decode_sharpening: 0.25,
+            bits_corrected: 1,
+        }
+    }
+}
+
+/// The C family object a detector decodes with, freed after the detector.
+enum FamilyHandle {
+    /// One of the library's own families.
+    Builtin(BuiltinFamily, NonNull<sys::apriltag_family_t>),
+}
+
+impl FamilyHandle {
+    fn for_kind(kind: Kind) -> Result<Self, DetectError> {
+        let builtin = match kind {
+            Kind::AprilTag48h12 => BuiltinFamily::Custom48h12,
+            Kind::AprilTag41h12 => BuiltinFamily::Standard41h12,
+            Kind::AprilTag36h11 => BuiltinFamily::Tag36h11,
+        };
+        let ptr = NonNull::new(builtin.create_c()).ok_or_else(|| DetectError::Library {
+            kind,
+            reason: "the library returned no family".into(),
+        })?;
+        Ok(FamilyHandle::Builtin(builtin, ptr))
+    }
+
+    fn as_ptr(&self) -> *mut sys::apriltag_family_t {
+        match self {
+            FamilyHandle::Builtin(_, p) => p.as_ptr(),
+        }
+    }
+}
+
+impl Drop for FamilyHandle {
+    fn drop(&mut self) {
+        match self {
+            // SAFETY: made by create_c in for_kind, freed once here; the detector that used it
+            // was destroyed first (AprilTagDetector::drop runs before its fields drop).
+            FamilyHandle::Builtin(b, p) => unsafe { b.destroy_c(p.as_ptr()) },
+        }
+    }
+}
+
+/// Frees a detection list when it goes out of scope, whatever path leaves `detect`.
+struct DetectionList(NonNull<sys::zarray_t>);
+
+impl Drop for DetectionList {
+    fn drop(&mut self) {
+        // SAFETY: the list and its detections came from apriltag_detector_detect and are freed
+        // only here.
+        unsafe { sys::apriltag_detections_destroy(self.0.as_ptr()) };
+    }
+}
+
+/// Detects AprilTags of one family with the C library, and computes both IPPE poses of each
+/// pad member it finds.
+pub struct AprilTagDetector {
+    kind: Kind,
+    td: NonNull<sys::apriltag_detector_t>,
+    /// Declared after `td` and dropped after `Drop::drop` destroyed it: the detector refers to it.
+    family: FamilyHandle,
+    camera: CameraModel,
+    markers: Vec<MarkerSpec>,
+    bits_corrected: u32,
+    /// A private copy of the frame, only when the library would write to its input.
+    scratch: Option<Vec<u8>>,
+}
+
+// SAFETY: the detector exclusively owns its C detector and family (nothing else holds their
+// pointers), and the library keeps no thread-local or global state for them; its worker threads,
+// if any, are joined inside each detect call. Moving the whole detector to another thread is
+// therefore sound. It is not Sync: `detect` mutates the C state and takes `&mut self`.
+unsafe impl Send for AprilTagDetector {}
+
 impl AprilTagDetector {
-    /// Builds a detector for `kind`'s family.
+    /// Builds a detector for `kind`'s family with the default [`AprilTagConfig`].
     ///
     /// # Errors
-    /// When the library cannot be set up.
+    /// As [`AprilTagDetector::with_config`].
     pub fn new(
         kind: Kind,
-        _camera: &CameraModel,
-        _markers: &[MarkerSpec],
+        camera: &CameraModel,
+        markers: &[MarkerSpec],
     ) -> Result<Self, DetectError> {
-        Err(DetectError::Library {
+        Self::with_config(kind, camera, markers, AprilTagConfig::default())
+    }
+
+    /// Builds a detector for `kind`'s family, frames from `camera`, the pad `markers`.
+    ///
+    /// # Errors
+    /// [`DetectError::Library`] when the configuration is out of range, a marker's id is not in
+    /// the family or its size is not positive, the camera size does not fit the library, or the
+    /// library cannot allocate its detector or decode table.
+    pub fn with_config(
+        kind: Kind,
+        camera: &CameraModel,
+        markers: &[MarkerSpec],
+        config: AprilTagConfig,
+    ) -> Result<Self, DetectError> {
+        let err = |reason: String| DetectError::Library { kind, reason };
+        validate_config(&config).map_err(err)?;
+        if camera.width == 0
+            || camera.height == 0
+            || i32::try_from(camera.width).is_err()
+            || i32::try_from(camera.height).is_err()
+        {
+            return Err(err(format!(
+                "camera size {}x{} is not a usable image size",
+                camera.width, camera.height
+            )));
+        }
+        let family = FamilyHandle::for_kind(kind)?;
+        // SAFETY: a valid family; reading its header fields only.
+        let (ncodes, nbits, name) = unsafe {
+            let f = &*family.as_ptr();
+            let name = std::ffi::CStr::from_ptr(f.name)
+                .to_string_lossy()
+                .into_owned();
+            (f.ncodes, f.nbits, name)
+        };
+        validate_markers(markers, ncodes, &name).map_err(err)?;
+        let table = decode_table_bytes(ncodes, nbits, config.bits_corrected);
+        if table > MAX_DECODE_TABLE_BYTES {
+            return Err(err(format!(
+                "{name} with bits_corrected = {} needs a {:.1} GiB decode table, more than the \
+                 {:.1} GiB allowed; use fewer corrected bits",
+                config.bits_corrected,
+                table as f64 / (1u64 << 30) as f64,
+                MAX_DECODE_TABLE_BYTES as f64 / (1u64 << 30) as f64
+            )));
+        }
+        // SAFETY: takes no arguments, returns a new detector or null.
+        let td = NonNull::new(unsafe { sys::apriltag_detector_create() })
+            .ok_or_else(|| err("the library could not allocate a detector".into()))?;
+        let scratch = (config.quad_sigma != 0.0 && config.quad_decimate <= 1.0)
+            .then(|| vec![0u8; camera.width as usize * camera.height as usize]);
+        // From here on, an early return drops `detector`, which frees both C objects in order.
+        let detector = AprilTagDetector {
             kind,
-            reason: "not implemented yet".into(),
-        })
+            td,
+            family,
+            camera: camera.clone(),
+            markers: markers.to_vec(),
+            bits_corrected: config.bits_corrected,
+            scratch,
+        };
+        // SAFETY: `td` is a live detector we own; the family outlives it (see Drop).
+        unsafe {
+            let d = &mut *detector.td.as_ptr();
+            d.nthreads = config.nthreads as i32;
+            d.quad_decimate = config.quad_decimate;
+            d.quad_sigma = config.quad_sigma;
+            d.refine_edges = config.refine_edges;
+            d.decode_sharpening = config.decode_sharpening;
+            d.debug = false;
+            sys::apriltag_detector_add_family_bits(
+                detector.td.as_ptr(),
+                detector.family.as_ptr(),
+                config.bits_corrected as i32,
+            );
+            if (*detector.family.as_ptr()).impl_.is_null() {
+                return Err(err(format!(
+                    "the library could not build the {name} decode table ({:.0} MiB)",
+                    table as f64 / (1u64 << 20) as f64
+                )));
+            }
+        }
+        Ok(detector)
+    }
+
+    fn spec(&self, id: u32) -> Option<&MarkerSpec> {
+        self.markers.iter().find(|m| m.id == id)
+    }
+}
+
+fn validate_config(c: &AprilTagConfig) -> Result<(), String> {
+    if !(1..=MAX_THREADS).contains(&c.nthreads) {
+        return Err(format!(
+            "nthreads = {}, expected 1..={MAX_THREADS}",
+            c.nthreads
+        ));
+    }
+    if !(c.quad_decimate.is_finite() && c.quad_decimate >= 1.0) {
+        return Err(format!(
+            "quad_decimate = {}, expected a number >= 1",
+            c.quad_decimate
+        ));
+    }
+    if !c.quad_sigma.is_finite() {
+        return Err(format!(
+            "quad_sigma = {}, expected a finite number",
+            c.quad_sigma
+        ));
+    }
+    if !(c.decode_sharpening.is_finite() && c.decode_sharpening >= 0.0) {
+        return Err(format!(
+            "decode_sharpening = {}, expected a number >= 0",
+            c.decode_sharpening
+        ));
+    }
+    if c.bits_corrected > 3 {
+        return Err(format!(
+            "bits_corrected = {}, the library corrects at most 3",
+            c.bits_corrected
+        ));
+    }
+    Ok(())
+}
+
+fn validate_markers(markers: &[MarkerSpec], ncodes: u32, family: &str) -> Result<(), String> {
+    if markers.is_empty() {
+        return Err("the pad has no markers".into());
+    }
+    for m in markers {
+        if m.id >= ncodes {
+            return Err(format!(
+                "marker id {} is not in {family} (ids 0..{ncodes})",
+                m.id
+            ));
+        }
+        if !(m.size_m.is_finite() && m.size_m > 0.0) {
+            return Err(format!(
+                "marker {} has size_m = {}, expected > 0",
+                m.id, m.size_m
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The size of the library's quick-decode table (apriltag.c `quick_decode_init`): three slots
+/// per code and error pattern.
+fn decode_table_bytes(ncodes: u32, nbits: u32, bits_corrected: u32) -> u64 {
+    let (c, n) = (ncodes as u64, nbits as u64);
+    let mut patterns = 1u64;
+    if bits_corrected >= 1 {
+        patterns += n;
+    }
+    if bits_corrected >= 2 {
+        patterns += n * n.saturating_sub(1);
+    }
+    if bits_corrected >= 3 {
+        patterns += n * n.saturating_sub(1) * n.saturating_sub(2);
+    }
+    c * patterns * 3 * DECODE_ENTRY_BYTES
+}
+
+impl Drop for AprilTagDetector {
+    fn drop(&mut self) {
+        // SAFETY: `td` is ours and destroyed once; this also releases the family's decode table.
+        // The family itself is freed afterwards, when the `family` field drops.
+        unsafe { sys::apriltag_detector_destroy(self.td.as_ptr()) };
     }
 }
 
@@ -30,11 +320,448 @@ impl Detector for AprilTagDetector {
     fn kind(&self) -> Kind {
         self.kind
     }
+
     fn detect(
         &mut self,
-        _frame: &Frame,
-        _out: &mut Vec<MarkerObservation>,
+        frame: &Frame,
+        out: &mut Vec<MarkerObservation>,
     ) -> Result<(), DetectError> {
+        let (w, h) = frame.image.dimensions();
+        if (w, h) != (self.camera.width, self.camera.height) {
+            return Err(DetectError::FrameSize {
+                seq: frame.seq,
+                got_w: w,
+                got_h: h,
+                want_w: self.camera.width,
+                want_h: self.camera.height,
+            });
+        }
+        let pixels = frame.image.as_raw();
+        let buf = match &mut self.scratch {
+            Some(copy) => {
+                copy.copy_from_slice(pixels);
+                copy.as_mut_ptr()
+            }
+            // The library only reads its input in this configuration (module docs).
+            None => pixels.as_ptr().cast_mut(),
+        };
+        // Width and height fit i32: checked against the camera when built.
+        let mut image = sys::image_u8_t {
+            width: w as i32,
+            height: h as i32,
+            stride: w as i32,
+            buf,
+        };
+        // SAFETY: `td` is live and configured; `image` describes `w * h` valid bytes, row-major
+        // with stride w, that stay borrowed for the call.
+        let list = unsafe { sys::apriltag_detector_detect(self.td.as_ptr(), &mut image) };
+        let list = DetectionList(NonNull::new(list).ok_or_else(|| DetectError::Library {
+            kind: self.kind,
+            reason: format!(
+                "frame {}: the library returned no detection list",
+                frame.seq
+            ),
+        })?);
+        // SAFETY: a zarray of `size` pointers to detections, alive until `list` drops.
+        let dets = unsafe {
+            let z = &*list.0.as_ptr();
+            std::slice::from_raw_parts(
+                z.data as *const *const sys::apriltag_detection_t,
+                z.size.max(0) as usize,
+            )
+        };
+        let focal_px = self.camera.focal_px();
+        for &det in dets {
+            // SAFETY: each element is a live detection owned by `list`.
+            let det = unsafe { &*det };
+            if det.hamming < 0 || det.hamming as u32 > self.bits_corrected || det.id < 0 {
+                continue;
+            }
+            let id = det.id as u32;
+            let Some(spec) = self.spec(id) else { continue };
+            let image_points = det.p.map(|[x, y]| {
+                Point2::new(x - LIBRARY_PIXEL_OFFSET_PX, y - LIBRARY_PIXEL_OFFSET_PX)
+            });
+            let corners_norm = image_points.map(|p| self.camera.normalise(&p));
+            // A decoded quad is convex; a degenerate one cannot carry a pose, so it is skipped.
+            let Ok(poses) = ippe_square(&corners_norm, spec.size_m) else {
+                continue;
+            };
+            let pose_candidates = poses.map(|p| {
+                let rms_px = p.rms_norm * focal_px;
+                PoseCandidate {
+                    rotation: p.rotation,
+                    translation_m: p.translation_m,
+                    reprojection_rms_px: rms_px,
+                    score: rms_px,
+                }
+            });
+            out.push(MarkerObservation {
+                id,
+                image_points,
+                size_m: spec.size_m,
+                pose_candidates,
+                quality: det.decision_margin as f64,
+            });
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fiducial::tag_family::{Cell, TagFamily};
+    use crate::types::Timestamp;
+    use image::{GrayImage, Luma};
+    use nalgebra::{UnitQuaternion, Vector2, Vector3};
+
+    /// §10.1: corners of an axis-aligned synthetic tag within 0.05 px after the shift.
+    const CORNER_TOL_PX: f64 = 0.05;
+    /// A fronto-parallel, noise-free tag: the rotation is that exact to within a degree.
+    const ROTATION_TOL_DEG: f64 = 1.0;
+    /// Depth from a 0.05 px corner error over a >= 50 px edge: 0.1 %, doubled for margin.
+    const DEPTH_REL_TOL: f64 = 2e-3;
+    /// Lateral translation, metres, for tags within 1 m: the depth tolerance times the offset.
+    const LATERAL_TOL_M: f64 = 2e-3;
+
+    const GREY: u8 = 128;
+    const FOCAL: f64 = 600.0;
+    const SIZE: u32 = 400;
+
+    fn camera() -> CameraModel {
+        CameraModel {
+            width: SIZE,
+            height: SIZE,
+            fx: FOCAL,
+            fy: FOCAL,
+            cx: 199.5,
+            cy: 199.5,
+            distortion: Default::default(),
+        }
+    }
+
+    fn family(kind: Kind) -> TagFamily {
+        match kind {
+            Kind::AprilTag48h12 => BuiltinFamily::Custom48h12.layout(),
+            Kind::AprilTag41h12 => BuiltinFamily::Standard41h12.layout(),
+            Kind::AprilTag36h11 => BuiltinFamily::Tag36h11.layout(),
+        }
+    }
+
+    /// Paints tag `id` with its top-left cell's top-left pixel at `origin`, `ppc` pixels per cell,
+    /// with a one-cell white margin, onto `img`. `invert` swaps black and white.
+    fn paint_tag(
+        img: &mut GrayImage,
+        fam: &TagFamily,
+        id: u32,
+        origin: (u32, u32),
+        ppc: u32,
+        invert: bool,
+    ) {
+        let cells = fam.cells(id).expect("id in family");
+        let n = fam.total_width as u32;
+        let (white, black) = if invert { (0, 255) } else { (255, 0) };
+        for cy in 0..n + 2 {
+            for cx in 0..n + 2 {
+                let inside = (1..=n).contains(&cx) && (1..=n).contains(&cy);
+                let v = if !inside {
+                    white
+                } else {
+                    match cells[(cy - 1) as usize][(cx - 1) as usize] {
+                        Cell::White => white,
+                        Cell::Black | Cell::Free => black,
+                    }
+                };
+                for dy in 0..ppc {
+                    for dx in 0..ppc {
+                        let x = origin.0 - ppc + cx * ppc + dx;
+                        let y = origin.1 - ppc + cy * ppc + dy;
+                        img.put_pixel(x, y, Luma([v]));
+                    }
+                }
+            }
+        }
+    }
+
+    /// The OpenCV-convention corners of the detection square of a tag painted at `origin`, in
+    /// IPPE order: bottom-left, bottom-right, top-right, top-left of the print.
+    fn expected_corners(fam: &TagFamily, origin: (u32, u32), ppc: u32) -> [Point2<f64>; 4] {
+        let bs = ((fam.total_width - fam.width_at_border) / 2) as f64;
+        let lo_x = origin.0 as f64 + bs * ppc as f64 - 0.5;
+        let lo_y = origin.1 as f64 + bs * ppc as f64 - 0.5;
+        let side = fam.width_at_border as f64 * ppc as f64;
+        [
+            Point2::new(lo_x, lo_y + side),
+            Point2::new(lo_x + side, lo_y + side),
+            Point2::new(lo_x + side, lo_y),
+            Point2::new(lo_x, lo_y),
+        ]
+    }
+
+    fn frame(image: GrayImage) -> Frame {
+        Frame {
+            seq: 1,
+            capture_time: Timestamp::ZERO,
+            image,
+        }
+    }
+
+    fn spec(id: u32, size_m: f64) -> MarkerSpec {
+        MarkerSpec {
+            id,
+            size_m,
+            offset_m: Vector2::zeros(),
+        }
+    }
+
+    fn grey() -> GrayImage {
+        GrayImage::from_pixel(SIZE, SIZE, Luma([GREY]))
+    }
+
+    /// Detects tag `id` painted fronto-parallel and checks id, corners and pose.
+    fn check_upright(kind: Kind, id: u32, ppc: u32) {
+        let fam = family(kind);
+        let origin = (60, 80);
+        let mut img = grey();
+        paint_tag(&mut img, &fam, id, origin, ppc, false);
+        let size_m = 0.1;
+        let mut det =
+            AprilTagDetector::new(kind, &camera(), &[spec(id, size_m)]).expect("detector");
+        let mut out = Vec::new();
+        det.detect(&frame(img), &mut out).expect("detect");
+        assert_eq!(out.len(), 1, "{kind} id {id}: {out:?}");
+        let obs = &out[0];
+        assert_eq!(obs.id, id);
+        for (got, want) in obs
+            .image_points
+            .iter()
+            .zip(expected_corners(&fam, origin, ppc))
+        {
+            assert!(
+                (got - want).norm() < CORNER_TOL_PX,
+                "{kind} id {id}: corner {got} vs {want}"
+            );
+        }
+        let best = &obs.pose_candidates[0];
+        let ang = best.rotation.angle().to_degrees();
+        assert!(
+            ang < ROTATION_TOL_DEG,
+            "{kind} id {id}: R is {ang} deg from I"
+        );
+        let side_px = (fam.width_at_border as u32 * ppc) as f64;
+        let z = FOCAL * size_m / side_px;
+        assert!(
+            (best.translation_m.z - z).abs() < DEPTH_REL_TOL * z,
+            "{kind}: z {} vs {z}",
+            best.translation_m.z
+        );
+        let c = expected_corners(&fam, origin, ppc);
+        let centre = Point2::from((c[0].coords + c[2].coords) * 0.5);
+        let want_x = (centre.x - 199.5) / FOCAL * z;
+        let want_y = (centre.y - 199.5) / FOCAL * z;
+        assert!((best.translation_m.x - want_x).abs() < LATERAL_TOL_M);
+        assert!((best.translation_m.y - want_y).abs() < LATERAL_TOL_M);
+        assert!(best.reprojection_rms_px <= obs.pose_candidates[1].reprojection_rms_px);
+        assert_eq!(best.score, best.reprojection_rms_px);
+        assert!(obs.quality > 0.0);
+        assert_eq!(obs.size_m, size_m);
+    }
+
+    #[test]
+    fn upright_48h12_tags_decode_with_exact_corners_and_identity_pose() {
+        for id in [0, 1, 7, 4242, 42210] {
+            check_upright(Kind::AprilTag48h12, id, 10);
+        }
+    }
+
+    #[test]
+    fn upright_41h12_and_36h11_tags_decode() {
+        for id in [0, 3, 2114] {
+            check_upright(Kind::AprilTag41h12, id, 12);
+        }
+        for id in [0, 11, 586] {
+            check_upright(Kind::AprilTag36h11, id, 10);
+        }
+    }
+
+    #[test]
+    fn rotated_image_gives_the_in_plane_yaw() {
+        let kind = Kind::AprilTag48h12;
+        let fam = family(kind);
+        let mut img = grey();
+        paint_tag(&mut img, &fam, 5, (120, 100), 10, false);
+        let mut det = AprilTagDetector::new(kind, &camera(), &[spec(5, 0.1)]).expect("detector");
+        let mut out = Vec::new();
+        // image::imageops::rotate90 turns the picture clockwise on screen: +90 deg about the
+        // optical z axis (y down).
+        let mut rotated = img.clone();
+        for quarter in 0..4 {
+            out.clear();
+            det.detect(&frame(rotated.clone()), &mut out)
+                .expect("detect");
+            assert_eq!(out.len(), 1, "quarter {quarter}");
+            let r = out[0].pose_candidates[0].rotation;
+            let want = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                (90.0 * quarter as f64).to_radians(),
+            );
+            let err = r.angle_to(&want).to_degrees();
+            assert!(err < ROTATION_TOL_DEG, "quarter {quarter}: {err} deg");
+            rotated = image::imageops::rotate90(&rotated);
+        }
+    }
+
+    #[test]
+    fn no_tag_no_detection() {
+        let kind = Kind::AprilTag48h12;
+        let mut img = grey();
+        // A black square on a white patch: a quad that decodes to nothing.
+        for y in 100..300 {
+            for x in 100..300 {
+                let inner = (130..270).contains(&x) && (130..270).contains(&y);
+                img.put_pixel(x, y, Luma([if inner { 0 } else { 255 }]));
+            }
+        }
+        let mut det = AprilTagDetector::new(kind, &camera(), &[spec(0, 0.1)]).expect("detector");
+        let mut out = Vec::new();
+        det.detect(&frame(img), &mut out).expect("detect");
+        assert!(out.is_empty(), "{out:?}");
+        det.detect(&frame(grey()), &mut out).expect("detect");
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn inverted_colours_are_not_detected() {
+        for kind in [Kind::AprilTag48h12, Kind::AprilTag41h12] {
+            let fam = family(kind);
+            let mut plain = grey();
+            paint_tag(&mut plain, &fam, 3, (80, 80), 12, false);
+            let mut inverted = grey();
+            paint_tag(&mut inverted, &fam, 3, (80, 80), 12, true);
+            let mut det =
+                AprilTagDetector::new(kind, &camera(), &[spec(3, 0.1)]).expect("detector");
+            let mut out = Vec::new();
+            det.detect(&frame(plain), &mut out).expect("detect");
+            assert_eq!(out.len(), 1, "{kind}: the plain tag is the control");
+            out.clear();
+            det.detect(&frame(inverted), &mut out).expect("detect");
+            assert!(out.is_empty(), "{kind}: {out:?}");
+        }
+    }
+
+    #[test]
+    fn tags_not_on_the_pad_are_ignored() {
+        let kind = Kind::AprilTag48h12;
+        let fam = family(kind);
+        let mut img = grey();
+        paint_tag(&mut img, &fam, 5, (30, 30), 8, false);
+        paint_tag(&mut img, &fam, 6, (230, 230), 8, false);
+        let mut det = AprilTagDetector::new(kind, &camera(), &[spec(6, 0.1)]).expect("detector");
+        let mut out = Vec::new();
+        det.detect(&frame(img), &mut out).expect("detect");
+        assert_eq!(out.iter().map(|o| o.id).collect::<Vec<_>>(), vec![6]);
+    }
+
+    #[test]
+    fn wrong_frame_size_is_an_error() {
+        let mut det = AprilTagDetector::new(Kind::AprilTag36h11, &camera(), &[spec(0, 0.1)])
+            .expect("detector");
+        let mut out = Vec::new();
+        let e = det
+            .detect(&frame(GrayImage::new(SIZE, SIZE - 1)), &mut out)
+            .expect_err("size mismatch");
+        assert!(matches!(
+            e,
+            DetectError::FrameSize {
+                seq: 1,
+                got_w: SIZE,
+                got_h: 399,
+                want_w: SIZE,
+                want_h: SIZE
+            }
+        ));
+    }
+
+    #[test]
+    fn frame_is_untouched_and_threads_agree() {
+        let kind = Kind::AprilTag41h12;
+        let fam = family(kind);
+        let mut img = grey();
+        paint_tag(&mut img, &fam, 9, (100, 90), 11, false);
+        let f = frame(img.clone());
+        let mut one = AprilTagDetector::new(kind, &camera(), &[spec(9, 0.1)]).expect("detector");
+        let config = AprilTagConfig {
+            nthreads: 2,
+            ..AprilTagConfig::default()
+        };
+        let mut two = AprilTagDetector::with_config(kind, &camera(), &[spec(9, 0.1)], config)
+            .expect("detector");
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        one.detect(&f, &mut a).expect("detect");
+        two.detect(&f, &mut b).expect("detect");
+        assert_eq!(a, b);
+        assert_eq!(a.len(), 1);
+        assert_eq!(f.image, img, "detection must not write to the frame");
+        // Blurring without decimation works on a private copy.
+        let blur = AprilTagConfig {
+            quad_sigma: 0.8,
+            ..AprilTagConfig::default()
+        };
+        let mut blurred =
+            AprilTagDetector::with_config(kind, &camera(), &[spec(9, 0.1)], blur).expect("det");
+        let mut c = Vec::new();
+        blurred.detect(&f, &mut c).expect("detect");
+        assert_eq!(c.len(), 1);
+        assert_eq!(f.image, img, "blurring must not write to the frame");
+    }
+
+    #[test]
+    fn bad_configuration_is_refused() {
+        let cam = camera();
+        let pad = [spec(0, 0.1)];
+        let bad = |c: AprilTagConfig| {
+            AprilTagDetector::with_config(Kind::AprilTag48h12, &cam, &pad, c).is_err()
+        };
+        let d = AprilTagConfig::default();
+        assert!(bad(AprilTagConfig { nthreads: 0, ..d }));
+        assert!(bad(AprilTagConfig {
+            quad_decimate: 0.5,
+            ..d
+        }));
+        assert!(bad(AprilTagConfig {
+            bits_corrected: 4,
+            ..d
+        }));
+        // §8.1: 2 bits for 48h12 needs > 2 GiB.
+        assert!(bad(AprilTagConfig {
+            bits_corrected: 2,
+            ..d
+        }));
+        assert!(AprilTagDetector::new(Kind::AprilTag48h12, &cam, &[spec(42211, 0.1)]).is_err());
+        assert!(AprilTagDetector::new(Kind::AprilTag48h12, &cam, &[spec(0, 0.0)]).is_err());
+        assert!(AprilTagDetector::new(Kind::AprilTag48h12, &cam, &[]).is_err());
+        assert!(
+            AprilTagDetector::with_config(
+                Kind::AprilTag36h11,
+                &cam,
+                &pad,
+                AprilTagConfig {
+                    bits_corrected: 2,
+                    ..d
+                }
+            )
+            .is_ok(),
+            "36h11 with 2 bits is a small table"
+        );
+    }
+
+    #[test]
+    fn detector_is_send_and_builds_through_the_registry() {
+        fn is_send<T: Send>(_: &T) {}
+        let det = crate::fiducial::build(Kind::AprilTag36h11, &camera(), &[spec(0, 0.1)])
+            .expect("registry");
+        is_send(&det);
+        assert_eq!(det.kind(), Kind::AprilTag36h11);
     }
 }
