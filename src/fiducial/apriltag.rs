@@ -16,6 +16,7 @@ use std::ptr::NonNull;
 use apriltag_sys as sys;
 use nalgebra::Point2;
 
+use super::families::{tag_custom24h10, OwnedCFamily};
 use super::tag_family::BuiltinFamily;
 use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec, PoseCandidate};
 use crate::camera::CameraModel;
@@ -71,6 +72,8 @@ impl Default for AprilTagConfig {
 enum FamilyHandle {
     /// One of the library's own families.
     Builtin(BuiltinFamily, NonNull<sys::apriltag_family_t>),
+    /// A family built in Rust from a compiled-in table.
+    Owned(NonNull<OwnedCFamily>),
 }
 
 impl FamilyHandle {
@@ -79,6 +82,11 @@ impl FamilyHandle {
             Kind::AprilTag48h12 => BuiltinFamily::Custom48h12,
             Kind::AprilTag41h12 => BuiltinFamily::Standard41h12,
             Kind::AprilTag36h11 => BuiltinFamily::Tag36h11,
+            Kind::AprilTag24h10 => {
+                let owned = OwnedCFamily::build(&tag_custom24h10())
+                    .map_err(|reason| DetectError::Library { kind, reason })?;
+                return Ok(FamilyHandle::Owned(owned));
+            }
         };
         let ptr = NonNull::new(builtin.create_c()).ok_or_else(|| DetectError::Library {
             kind,
@@ -90,6 +98,7 @@ impl FamilyHandle {
     fn as_ptr(&self) -> *mut sys::apriltag_family_t {
         match self {
             FamilyHandle::Builtin(_, p) => p.as_ptr(),
+            FamilyHandle::Owned(p) => OwnedCFamily::raw(*p),
         }
     }
 }
@@ -100,6 +109,9 @@ impl Drop for FamilyHandle {
             // SAFETY: made by create_c in for_kind, freed once here; the detector that used it
             // was destroyed first (AprilTagDetector::drop runs before its fields drop).
             FamilyHandle::Builtin(b, p) => unsafe { b.destroy_c(p.as_ptr()) },
+            // SAFETY: made by OwnedCFamily::build in for_kind, freed once here, after the
+            // detector (and with it the decode table) is gone, as above.
+            FamilyHandle::Owned(p) => unsafe { OwnedCFamily::free(*p) },
         }
     }
 }
@@ -442,11 +454,7 @@ mod tests {
     }
 
     fn family(kind: Kind) -> TagFamily {
-        match kind {
-            Kind::AprilTag48h12 => BuiltinFamily::Custom48h12.layout(),
-            Kind::AprilTag41h12 => BuiltinFamily::Standard41h12.layout(),
-            Kind::AprilTag36h11 => BuiltinFamily::Tag36h11.layout(),
-        }
+        crate::fiducial::families::layout_for(kind)
     }
 
     /// Paints tag `id` with its top-left cell's top-left pixel at `origin`, `ppc` pixels per cell,
@@ -583,6 +591,35 @@ mod tests {
         for id in [0, 11, 586] {
             check_upright(Kind::AprilTag36h11, id, 10);
         }
+    }
+
+    #[test]
+    fn all_24h10_codes_decode_to_their_own_id_only() {
+        let kind = Kind::AprilTag24h10;
+        let fam = family(kind);
+        let pad: Vec<MarkerSpec> = (0..18).map(|id| spec(id, 0.05)).collect();
+        let mut det = AprilTagDetector::new(kind, &camera(), &pad).expect("detector");
+        let mut out = Vec::new();
+        for id in 0..18 {
+            let mut img = grey();
+            let origin = (90 + 3 * id, 110 + 2 * id);
+            paint_tag(&mut img, &fam, id, origin, 14, false);
+            out.clear();
+            det.detect(&frame(img), &mut out).expect("detect");
+            assert_eq!(out.iter().map(|o| o.id).collect::<Vec<_>>(), vec![id]);
+            for (got, want) in out[0]
+                .image_points
+                .iter()
+                .zip(expected_corners(&fam, origin, 14))
+            {
+                assert!(
+                    (got - want).norm() < CORNER_TOL_PX,
+                    "id {id}: {got} vs {want}"
+                );
+            }
+        }
+        check_upright(kind, 0, 14);
+        check_upright(kind, 17, 16);
     }
 
     #[test]

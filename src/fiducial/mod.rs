@@ -5,6 +5,7 @@
 //! its own rule (fiducials.md §6, §10.3), and the pose stage may re-choose with gravity.
 
 pub mod apriltag;
+pub mod families;
 pub mod tag_family;
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
@@ -80,6 +81,10 @@ pub enum Kind {
     #[value(name = "apriltag-36h11")]
     #[serde(rename = "apriltag-36h11")]
     AprilTag36h11,
+    /// tagCustom24h10, the study's small nested family (compiled in, fiducials.md §8.3).
+    #[value(name = "apriltag-24h10")]
+    #[serde(rename = "apriltag-24h10")]
+    AprilTag24h10,
 }
 
 impl Kind {
@@ -89,6 +94,7 @@ impl Kind {
             Kind::AprilTag48h12 => "apriltag-48h12",
             Kind::AprilTag41h12 => "apriltag-41h12",
             Kind::AprilTag36h11 => "apriltag-36h11",
+            Kind::AprilTag24h10 => "apriltag-24h10",
         }
     }
 }
@@ -148,8 +154,10 @@ pub fn build(
     markers: &[MarkerSpec],
 ) -> Result<Box<dyn Detector>, DetectError> {
     match kind {
-        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 => Ok(Box::new(
-            apriltag::AprilTagDetector::new(kind, camera, markers)?,
-        )),
+        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => {
+            Ok(Box::new(apriltag::AprilTagDetector::new(
+                kind, camera, markers,
+            )?))
+        }
     }
 }
