@@ -4,4 +4,5 @@
 pub mod ambiguity;
 pub mod filter;
 pub mod frames;
+pub mod ippe;
 pub mod level_pad;
