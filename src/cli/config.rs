@@ -20,7 +20,7 @@ struct FileConfig {
 /// the gimbal pointing down (docs/phases.md).
 pub fn default_commit_height_m(kind: Kind) -> f64 {
     match kind {
-        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 => 0.4,
+        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => 0.4,
     }
 }
 
