@@ -16,4 +16,5 @@ pub mod camera;
 pub mod fiducial;
 pub mod pad;
 pub mod pose;
+pub mod sim;
 pub mod types;

@@ -202,7 +202,8 @@ pub fn parse(text: &str, origin: &str) -> Result<CameraModel, CalibrationError> 
             expected,
         };
     for (index, name) in [(0, "fx"), (4, "fy")] {
-        if !(k[index] > 0.0) {
+        // Non-finite values were rejected by check_matrix.
+        if k[index] <= 0.0 {
             return Err(bad(index, name, "a positive focal length in pixels"));
         }
     }

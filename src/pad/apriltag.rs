@@ -31,14 +31,15 @@ impl TagLevel {
     /// The cell under a pad-frame point, or `None` outside this tag.
     #[inline]
     fn cell_at(&self, x_m: f64, y_m: f64) -> Option<Cell> {
-        let cx = ((x_m - self.left_m) * self.inv_cell).floor();
-        let cy = ((y_m - self.top_m) * self.inv_cell).floor();
-        let n = self.n as f64;
-        if cx >= 0.0 && cy >= 0.0 && cx < n && cy < n {
-            Some(self.cells[cy as usize * self.n + cx as usize])
-        } else {
-            None
+        let fx = (x_m - self.left_m) * self.inv_cell;
+        let fy = (y_m - self.top_m) * self.inv_cell;
+        if !(fx >= 0.0 && fy >= 0.0) {
+            return None;
         }
+        // Truncation is the floor here (non-negative), and much cheaper than `floor()` without
+        // SSE4.1.
+        let (cx, cy) = (fx as usize, fy as usize);
+        (cx < self.n && cy < self.n).then(|| self.cells[cy * self.n + cx])
     }
 }
 
