@@ -8,7 +8,7 @@
 use nalgebra::Vector2;
 
 use super::{Artwork, PadConfig, PadError, Shape, INK_REFLECTANCE, PAPER_REFLECTANCE};
-use crate::fiducial::tag_family::{BuiltinFamily, Cell, TagFamily};
+use crate::fiducial::tag_family::{Cell, TagFamily};
 use crate::fiducial::{Kind, MarkerSpec};
 
 /// One tag of the (possibly nested) pad, laid out in the pad frame.
@@ -31,14 +31,15 @@ impl TagLevel {
     /// The cell under a pad-frame point, or `None` outside this tag.
     #[inline]
     fn cell_at(&self, x_m: f64, y_m: f64) -> Option<Cell> {
-        let cx = ((x_m - self.left_m) * self.inv_cell).floor();
-        let cy = ((y_m - self.top_m) * self.inv_cell).floor();
-        let n = self.n as f64;
-        if cx >= 0.0 && cy >= 0.0 && cx < n && cy < n {
-            Some(self.cells[cy as usize * self.n + cx as usize])
-        } else {
-            None
+        let fx = (x_m - self.left_m) * self.inv_cell;
+        let fy = (y_m - self.top_m) * self.inv_cell;
+        if !(fx >= 0.0 && fy >= 0.0) {
+            return None;
         }
+        // Truncation is the floor here (non-negative), and much cheaper than `floor()` without
+        // SSE4.1.
+        let (cx, cy) = (fx as usize, fy as usize);
+        (cx < self.n && cy < self.n).then(|| self.cells[cy * self.n + cx])
     }
 }
 
@@ -67,10 +68,9 @@ fn free_block(family: &TagFamily, cells: &[Vec<Cell>]) -> Option<(usize, usize)>
 impl AprilTagArtwork {
     pub(super) fn new(
         kind: Kind,
-        family: BuiltinFamily,
+        family: TagFamily,
         config: &PadConfig,
     ) -> Result<Self, PadError> {
-        let family = family.layout();
         let n = family.total_width as usize;
         let mut levels = Vec::with_capacity(config.member_ids.len());
         let mut markers = Vec::with_capacity(config.member_ids.len());
@@ -162,6 +162,7 @@ impl Artwork for AprilTagArtwork {
 mod tests {
     use super::super::Pad;
     use super::*;
+    use crate::fiducial::tag_family::BuiltinFamily;
 
     /// Sizes come from a few multiplications of exact decimal inputs.
     const SIZE_TOL_M: f64 = 1e-12;

@@ -137,19 +137,10 @@ pub(crate) trait Artwork: std::fmt::Debug + Send + Sync {
 
 /// The artwork registry: one line per fiducial system.
 fn build_artwork(kind: Kind, config: &PadConfig) -> Result<Arc<dyn Artwork>, PadError> {
-    use crate::fiducial::tag_family::BuiltinFamily as F;
     Ok(match kind {
-        Kind::AprilTag48h12 => Arc::new(apriltag::AprilTagArtwork::new(
-            kind,
-            F::Custom48h12,
-            config,
-        )?),
-        Kind::AprilTag41h12 => Arc::new(apriltag::AprilTagArtwork::new(
-            kind,
-            F::Standard41h12,
-            config,
-        )?),
-        Kind::AprilTag36h11 => Arc::new(apriltag::AprilTagArtwork::new(kind, F::Tag36h11, config)?),
+        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => {
+            Arc::new(apriltag::AprilTagArtwork::new(kind, crate::fiducial::families::layout_for(kind), config)?)
+        }
     })
 }
 

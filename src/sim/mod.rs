@@ -1,5 +1,11 @@
-//! The built-in simulator (provisional module list until the renderer merges).
+//! The simulator that stands in for the lab (method.md §4): the drone and gimbal (`world`), the
+//! camera link (`link`), what the camera sees (`render`, `ground`), the flight's setup
+//! (`scenario`), and the views the pipeline uses (`devices`). The dynamics and rendering are pure
+//! and deterministic: no clock, no I/O, randomness from seeded `StdRng`s.
+
 pub mod devices;
+pub mod ground;
 pub mod link;
+pub mod render;
 pub mod scenario;
 pub mod world;
