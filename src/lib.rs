@@ -15,4 +15,5 @@
 pub mod camera;
 pub mod fiducial;
 pub mod pose;
+pub mod record;
 pub mod types;

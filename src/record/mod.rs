@@ -1,0 +1,294 @@
+//! Per-frame records of a run: one [`FrameRecord`] per processed frame, saved as CSV
+//! ([`csv`]), summarised into run metrics ([`metrics`]) and drawn as the paper's figures
+//! ([`plots`]).
+//!
+//! This module owns the record's columns (their names carry their units), the seven phase
+//! strings ([`phase_names`]) and the file formats. It refuses to compute anything the records
+//! cannot show: the number of pad losses, for example, is counted by the controller, and the
+//! landing outcome is decided by the experiment from the simulator's geometry.
+//!
+//! The design decision a reader would question: the plots read records, never live pipeline
+//! state, so a saved CSV can be plotted again exactly as the run that wrote it. The records are
+//! therefore flat SI scalars with `Option` for "not measured in this frame" (an empty CSV cell),
+//! and the phase is a `&'static str` taken from [`phase_names`] so that writing a row never
+//! allocates.
+
+pub mod csv;
+pub mod metrics;
+mod plot_text;
+pub mod plots;
+
+pub use self::csv::{read_records, CsvRecorder, RecordError, COLUMNS};
+pub use self::metrics::{mean, median, percentile, std_dev, RunSummary};
+pub use self::plots::{
+    control_outputs_png, discontinuities_png, touchdown_distribution_png, trajectory_png, uv_png,
+    PlotError,
+};
+
+/// Phase string: the backend's automatic takeoff.
+pub const PHASE_TAKEOFF: &str = "takeoff";
+/// Phase string: spinning in place with the gimbal sweeping, looking for the pad.
+pub const PHASE_SEARCH: &str = "search";
+/// Phase string: closing the planar distance to the pad at constant altitude.
+pub const PHASE_APPROACH: &str = "approach";
+/// Phase string: turning in place to match the pad's yaw.
+pub const PHASE_YAW_ALIGN: &str = "yaw_align";
+/// Phase string: descending over the pad with horizontal correction.
+pub const PHASE_DESCENT: &str = "descent";
+/// Phase string: the backend lands by itself.
+pub const PHASE_LANDING_COMMIT: &str = "landing_commit";
+/// Phase string: touched down, motors off.
+pub const PHASE_LANDED: &str = "landed";
+
+static PHASES: [&str; 7] = [
+    PHASE_TAKEOFF,
+    PHASE_SEARCH,
+    PHASE_APPROACH,
+    PHASE_YAW_ALIGN,
+    PHASE_DESCENT,
+    PHASE_LANDING_COMMIT,
+    PHASE_LANDED,
+];
+
+/// The seven phase strings, in the order a landing passes through them (method.md §2).
+///
+/// The controller uses the same strings; plots colour phases by their index here.
+pub fn phase_names() -> &'static [&'static str] {
+    &PHASES
+}
+
+/// The phase constant equal to `name`, or `None` when `name` is not a phase.
+pub fn phase_from_str(name: &str) -> Option<&'static str> {
+    PHASES.iter().copied().find(|p| *p == name)
+}
+
+/// The index of `phase` in [`phase_names`], or `None` when it is not a phase.
+pub fn phase_index(phase: &str) -> Option<usize> {
+    PHASES.iter().position(|p| *p == phase)
+}
+
+/// One processed frame: what was detected, what the pose stage and the controller made of it,
+/// and (in the simulator) the truth.
+///
+/// Positions are in the level frame (east = right, north = forward, up; turned with the drone's
+/// heading), from the camera to the pad centre. `None` means "not measured in this frame" and is
+/// written as an empty CSV cell. Column names are the field names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    /// When the frame was processed, on the run clock (s since the run started).
+    pub time_s: f64,
+    /// The frame's sequence number from its source.
+    pub seq: u64,
+    /// When the frame was captured, on the run clock (s).
+    pub capture_time_s: f64,
+    /// The controller's phase after this frame: one of [`phase_names`].
+    pub phase: &'static str,
+    /// Whether the pad was detected in this frame.
+    pub detected: bool,
+    /// How many of the pad's markers were detected in this frame.
+    pub markers: u32,
+    /// Measured position target (camera to pad), level frame east (m).
+    pub target_east_m: Option<f64>,
+    /// Measured position target, level frame north (m).
+    pub target_north_m: Option<f64>,
+    /// Measured position target, level frame up; the pad below gives < 0 (m).
+    pub target_up_m: Option<f64>,
+    /// Position target after prediction and filtering (what the controller used), east (m).
+    pub filtered_east_m: Option<f64>,
+    /// Position target after prediction and filtering, north (m).
+    pub filtered_north_m: Option<f64>,
+    /// Position target after prediction and filtering, up (m).
+    pub filtered_up_m: Option<f64>,
+    /// The pad centre's image position, normalised to [-1, 1], 0 at the centre, + right.
+    pub u: Option<f64>,
+    /// The pad centre's image position, normalised to [-1, 1], 0 at the centre, + down.
+    pub v: Option<f64>,
+    /// The pad's measured yaw relative to the drone's heading, + clockwise from above (rad).
+    pub yaw_rad: Option<f64>,
+    /// Simulator truth at capture time, east (m); `None` on real vehicles.
+    pub true_east_m: Option<f64>,
+    /// Simulator truth at capture time, north (m); `None` on real vehicles.
+    pub true_north_m: Option<f64>,
+    /// Simulator truth at capture time, up (m); `None` on real vehicles.
+    pub true_up_m: Option<f64>,
+    /// Simulator truth at capture time, pad yaw relative to heading, + clockwise (rad); `None` on real vehicles.
+    pub true_yaw_rad: Option<f64>,
+    /// Which pose candidate (0 or 1, in detector order) the pose stage chose.
+    pub chosen_candidate: Option<u8>,
+    /// Simulator only: the chosen orientation is more than 20 deg from the truth while the other
+    /// candidate is closer.
+    pub candidate_wrong: Option<bool>,
+    /// The pad normal jumped by more than 20 deg since the previous detection. The runner leaves
+    /// it `None` on the first detection of a run, which has no previous one.
+    pub normal_jump: Option<bool>,
+    /// RMS reprojection error of the chosen candidate (px).
+    pub reprojection_rms_px: Option<f64>,
+    /// RMS reprojection error of the other candidate (px).
+    pub other_rms_px: Option<f64>,
+    /// Commanded forward velocity, body frame (m/s).
+    pub cmd_forward_mps: f64,
+    /// Commanded rightward velocity, body frame (m/s).
+    pub cmd_right_mps: f64,
+    /// Commanded upward velocity, + up (m/s).
+    pub cmd_up_mps: f64,
+    /// Commanded yaw rate, + clockwise seen from above (deg/s).
+    pub cmd_yaw_rate_dps: f64,
+    /// Commanded gimbal tilt rate, + tilts up (deg/s).
+    pub cmd_gimbal_tilt_rate_dps: f64,
+    /// The vehicle's height above the takeoff point (m).
+    pub height_m: f64,
+    /// The vehicle's heading, 0 = north, + clockwise seen from above (deg).
+    pub heading_deg: f64,
+    /// The gimbal's tilt relative to the horizon, 0 = forward, negative = down (deg); `None` when not reported.
+    pub gimbal_tilt_deg: Option<f64>,
+    /// Wall time the detector spent on this frame (ms).
+    pub detect_ms: f64,
+    /// Time from the frame's capture to the command computed from it (s).
+    pub latency_s: f64,
+}
+
+impl Default for FrameRecord {
+    /// A takeoff frame with nothing detected, neutral commands and zero times.
+    fn default() -> Self {
+        FrameRecord {
+            time_s: 0.0,
+            seq: 0,
+            capture_time_s: 0.0,
+            phase: PHASE_TAKEOFF,
+            detected: false,
+            markers: 0,
+            target_east_m: None,
+            target_north_m: None,
+            target_up_m: None,
+            filtered_east_m: None,
+            filtered_north_m: None,
+            filtered_up_m: None,
+            u: None,
+            v: None,
+            yaw_rad: None,
+            true_east_m: None,
+            true_north_m: None,
+            true_up_m: None,
+            true_yaw_rad: None,
+            chosen_candidate: None,
+            candidate_wrong: None,
+            normal_jump: None,
+            reprojection_rms_px: None,
+            other_rms_px: None,
+            cmd_forward_mps: 0.0,
+            cmd_right_mps: 0.0,
+            cmd_up_mps: 0.0,
+            cmd_yaw_rate_dps: 0.0,
+            cmd_gimbal_tilt_rate_dps: 0.0,
+            height_m: 0.0,
+            heading_deg: 0.0,
+            gimbal_tilt_deg: None,
+            detect_ms: 0.0,
+            latency_s: 0.0,
+        }
+    }
+}
+
+/// A maximal run of consecutive records in one phase: `[start_s, end_s)` on the run clock.
+///
+/// A span starts at the first record of the phase and ends where the next span starts (the last
+/// span ends at the last record), so the spans tile the run without gaps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhaseSpan {
+    /// One of [`phase_names`].
+    pub phase: &'static str,
+    /// Time of the first record in this phase (s).
+    pub start_s: f64,
+    /// Time of the first record of the next phase, or of the last record (s).
+    pub end_s: f64,
+}
+
+/// The phase spans of `records`, in time order. Records are taken in the order given.
+pub fn phase_spans(records: &[FrameRecord]) -> Vec<PhaseSpan> {
+    let mut spans: Vec<PhaseSpan> = Vec::new();
+    for r in records {
+        match spans.last_mut() {
+            Some(last) if last.phase == r.phase => last.end_s = r.time_s,
+            Some(last) => {
+                last.end_s = r.time_s;
+                spans.push(PhaseSpan {
+                    phase: r.phase,
+                    start_s: r.time_s,
+                    end_s: r.time_s,
+                });
+            }
+            None => spans.push(PhaseSpan {
+                phase: r.phase,
+                start_s: r.time_s,
+                end_s: r.time_s,
+            }),
+        }
+    }
+    spans
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn phase_names_are_the_seven_in_order() {
+        assert_eq!(
+            phase_names(),
+            &[
+                "takeoff",
+                "search",
+                "approach",
+                "yaw_align",
+                "descent",
+                "landing_commit",
+                "landed"
+            ]
+        );
+    }
+
+    #[test]
+    fn phase_from_str_returns_the_constant_or_none() {
+        for (i, p) in phase_names().iter().enumerate() {
+            let owned = p.to_string();
+            let got: &'static str = phase_from_str(&owned).expect("every phase name parses");
+            assert_eq!(got, *p);
+            assert_eq!(phase_index(&owned), Some(i));
+        }
+        assert_eq!(phase_from_str("Search"), None);
+        assert_eq!(phase_from_str(""), None);
+        assert_eq!(phase_index("hover"), None);
+    }
+
+    fn at(time_s: f64, phase: &'static str) -> FrameRecord {
+        FrameRecord {
+            time_s,
+            phase,
+            ..FrameRecord::default()
+        }
+    }
+
+    #[test]
+    fn phase_spans_tile_the_run() {
+        let recs = [
+            at(0.0, PHASE_TAKEOFF),
+            at(1.0, PHASE_TAKEOFF),
+            at(2.0, PHASE_SEARCH),
+            at(3.0, PHASE_SEARCH),
+            at(4.0, PHASE_APPROACH),
+            at(5.0, PHASE_SEARCH),
+        ];
+        let spans = phase_spans(&recs);
+        let want = [
+            (PHASE_TAKEOFF, 0.0, 2.0),
+            (PHASE_SEARCH, 2.0, 4.0),
+            (PHASE_APPROACH, 4.0, 5.0),
+            (PHASE_SEARCH, 5.0, 5.0),
+        ];
+        assert_eq!(spans.len(), want.len());
+        for (s, (p, a, b)) in spans.iter().zip(want) {
+            assert_eq!((s.phase, s.start_s, s.end_s), (p, a, b));
+        }
+        assert!(phase_spans(&[]).is_empty());
+    }
+}
