@@ -376,12 +376,16 @@ fn draw_legend(area: &Area<'_>, keys: &[(&'static str, Look)], spans: &[PhaseSpa
     Ok(())
 }
 
-/// The distinct labelled looks of the panels, in first-seen order: the figure's key.
+/// The distinct labelled looks of the panels that have data, in first-seen order: the figure's
+/// key.
 fn figure_keys(panels: &[Panel]) -> Vec<(&'static str, Look)> {
     let mut keys: Vec<(&'static str, Look)> = Vec::new();
     let labelled = panels.iter().flat_map(|p| {
-        let markers = p.markers.iter().map(|(label, look, _)| (*label, *look));
-        markers.chain(p.series.iter().map(|s| (s.label, s.look)))
+        let markers = p.markers.iter().filter(|(_, _, times)| !times.is_empty());
+        let series = p.series.iter().filter(|s| !s.segments.is_empty());
+        markers
+            .map(|(label, look, _)| (*label, *look))
+            .chain(series.map(|s| (s.label, s.look)))
     });
     for (label, look) in labelled {
         if !label.is_empty() && !keys.iter().any(|(l, _)| *l == label) {
@@ -1068,6 +1072,30 @@ mod tests {
         let err = control_outputs_png(&[], dir.file("empty.png")).expect_err("no records");
         assert!(matches!(err, PlotError::NoData { .. }));
         assert!(err.to_string().contains("empty.png"));
+    }
+
+    #[test]
+    fn the_key_lists_only_series_with_data() {
+        let mut records = synthetic_run();
+        let labels = |records: &[FrameRecord]| -> Vec<&'static str> {
+            figure_keys(&position_panels(records, true))
+                .into_iter()
+                .map(|(l, _)| l)
+                .collect()
+        };
+        assert_eq!(labels(&records), ["measured", "filtered", "truth"]);
+        for r in &mut records {
+            (r.true_east_m, r.true_north_m, r.true_up_m) = (None, None, None);
+        }
+        assert_eq!(labels(&records), ["measured", "filtered"]);
+    }
+
+    #[test]
+    fn tick_labels_have_enough_decimals_and_no_negative_zero() {
+        assert_eq!(tick_label(-0.0001, 0.16, 6), "0.00");
+        assert_eq!(tick_label(-0.05, 0.16, 6), "-0.05");
+        assert_eq!(tick_label(15.0, 40.0, 12), "15");
+        assert_eq!(tick_label(0.4, 1.2, 6), "0.4");
     }
 
     #[test]
