@@ -13,7 +13,9 @@ use super::config;
 use crate::camera::{calib, CameraModel};
 use crate::fiducial;
 use crate::pose::level_pad::PoseConfig;
-use crate::record::FrameRecord;
+use crate::record::csv::CsvRecorder;
+use crate::record::metrics::RunSummary;
+use crate::record::{plots, FrameRecord};
 use crate::runner::{self, Clock, RunConfig, StopReason, TruthSource};
 use crate::sim::devices::{FrameTruth, Sim};
 use crate::sim::scenario::Scenario;
@@ -162,13 +164,7 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
         write_log(dir, &outcome.records)?;
     }
     let touchdown = sim.touchdown();
-    let rec = &outcome.records;
-    let detections: Vec<&FrameRecord> = rec.iter().filter(|r| r.detected).collect();
-    let wrong: Vec<bool> = detections
-        .iter()
-        .filter_map(|r| r.candidate_wrong)
-        .collect();
-    let jumps: Vec<bool> = detections.iter().filter_map(|r| r.normal_jump).collect();
+    let summary = RunSummary::from_records(&outcome.records);
     let mut phase_durations_s = serde_json::Map::new();
     for (name, d) in outcome.phase_durations_s() {
         phase_durations_s.insert(name.to_string(), serde_json::json!(d));
@@ -190,40 +186,30 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
         phase_durations_s,
         searches: outcome.counters.searches,
         pad_losses: outcome.counters.pad_losses,
-        frames: rec.len(),
-        detections: detections.len(),
-        wrong_candidate_rate: fraction(&wrong),
-        discontinuity_rate: fraction(&jumps),
-        detect_ms_median: median(rec.iter().map(|r| r.detect_ms)),
-        latency_s_median: median(rec.iter().map(|r| r.latency_s)),
+        frames: summary.frames,
+        detections: summary.detections,
+        wrong_candidate_rate: summary.wrong_candidate_rate.unwrap_or(0.0),
+        discontinuity_rate: summary.discontinuity_rate.unwrap_or(0.0),
+        detect_ms_median: summary.detect_ms_median.unwrap_or(0.0),
+        latency_s_median: summary.latency_s_median.unwrap_or(0.0),
         sim_speed: if wall_s > 0.0 { end_s / wall_s } else { 0.0 },
     })
 }
 
-fn fraction(flags: &[bool]) -> f64 {
-    if flags.is_empty() {
-        0.0
-    } else {
-        flags.iter().filter(|&&b| b).count() as f64 / flags.len() as f64
+/// Writes `frames.csv` and the figures of the paper into `dir`.
+fn write_log(dir: &Path, records: &[FrameRecord]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("--log: creating {}", dir.display()))?;
+    let mut csv = CsvRecorder::create(dir.join("frames.csv"))?;
+    for r in records {
+        csv.write(r)?;
     }
-}
-
-fn median(values: impl Iterator<Item = f64>) -> f64 {
-    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
-fn write_log(_dir: &Path, _records: &[FrameRecord]) -> anyhow::Result<()> {
-    anyhow::bail!("--log is not available yet")
+    csv.finish()?;
+    plots::control_outputs_png(records, dir.join("control_outputs.png"))?;
+    plots::trajectory_png(records, dir.join("trajectory.png"))?;
+    plots::uv_png(records, dir.join("uv.png"))?;
+    plots::discontinuities_png(records, dir.join("discontinuities.png"))?;
+    info!(dir = %dir.display(), frames = records.len(), "records and plots written");
+    Ok(())
 }
 
 /// A one-line human summary for stderr.
