@@ -58,7 +58,12 @@ pub struct FlyArgs {
     #[arg(long, value_enum, default_value_t = LatencyProfile::Paper)]
     pub latency: LatencyProfile,
     /// Steady wind speed from the west (blowing east), m/s; gusts add 30 % of it.
-    #[arg(long = "wind-mps", value_name = "MPS", default_value_t = 0.0)]
+    #[arg(
+        long = "wind-mps",
+        value_name = "MPS",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
     pub wind_mps: f64,
     /// How ambiguous marker orientations are resolved.
     #[arg(long, value_enum, default_value_t = AmbiguityRule::Auto)]
@@ -68,7 +73,11 @@ pub struct FlyArgs {
     pub no_camera_attitude: bool,
     /// Height above the pad at which the vehicle's own landing takes over, metres
     /// (default: per marker).
-    #[arg(long = "commit-height-m", value_name = "M")]
+    #[arg(
+        long = "commit-height-m",
+        value_name = "M",
+        allow_negative_numbers = true
+    )]
     pub commit_height_m: Option<f64>,
     /// A camera calibration (ROS ost.yaml) for the simulated camera instead of the DJI Spark's.
     #[arg(long, value_name = "FILE")]

@@ -20,7 +20,9 @@ struct FileConfig {
 /// the gimbal pointing down (docs/phases.md).
 pub fn default_commit_height_m(kind: Kind) -> f64 {
     match kind {
-        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => 0.4,
+        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => {
+            0.4
+        }
     }
 }
 
@@ -38,14 +40,13 @@ pub fn control_config(
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
-            let raw: toml::Table =
-                toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+            let usage = |e: toml::de::Error| super::UsageError(format!("{}: {e}", path.display()));
+            let raw: toml::Table = toml::from_str(&text).map_err(usage)?;
             let explicit = raw
                 .get("control")
                 .and_then(|c| c.get("commit_height_m"))
                 .is_some();
-            let parsed: FileConfig =
-                toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+            let parsed: FileConfig = toml::from_str(&text).map_err(usage)?;
             (parsed.control, explicit)
         }
     };

@@ -110,7 +110,9 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
         config::control_config(args.config.as_deref(), args.marker, args.commit_height_m)?;
     let camera = match &args.camera_calibration {
         Some(path) => {
-            calib::load(path).with_context(|| format!("--camera-calibration {}", path.display()))?
+            // The calibration error names the file and the field already.
+            calib::load(path)
+                .map_err(|e| super::UsageError(format!("--camera-calibration: {e}")))?
         }
         None => CameraModel::spark(),
     };

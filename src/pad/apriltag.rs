@@ -66,11 +66,7 @@ fn free_block(family: &TagFamily, cells: &[Vec<Cell>]) -> Option<(usize, usize)>
 }
 
 impl AprilTagArtwork {
-    pub(super) fn new(
-        kind: Kind,
-        family: TagFamily,
-        config: &PadConfig,
-    ) -> Result<Self, PadError> {
+    pub(super) fn new(kind: Kind, family: TagFamily, config: &PadConfig) -> Result<Self, PadError> {
         let n = family.total_width as usize;
         let mut levels = Vec::with_capacity(config.member_ids.len());
         let mut markers = Vec::with_capacity(config.member_ids.len());

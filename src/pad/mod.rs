@@ -139,7 +139,11 @@ pub(crate) trait Artwork: std::fmt::Debug + Send + Sync {
 fn build_artwork(kind: Kind, config: &PadConfig) -> Result<Arc<dyn Artwork>, PadError> {
     Ok(match kind {
         Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => {
-            Arc::new(apriltag::AprilTagArtwork::new(kind, crate::fiducial::families::layout_for(kind), config)?)
+            Arc::new(apriltag::AprilTagArtwork::new(
+                kind,
+                crate::fiducial::families::layout_for(kind),
+                config,
+            )?)
         }
     })
 }

@@ -17,6 +17,9 @@ use crate::types::{Command, FlightStatus};
 /// Standard gravity, m/s^2.
 pub const GRAVITY_MPS2: f64 = 9.80665;
 
+/// The automatic takeoff reports done within this of its height, metres.
+pub const TAKEOFF_DONE_M: f64 = 0.02;
+
 /// The airframe's response.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DroneParams {
@@ -170,7 +173,12 @@ impl World {
             return;
         }
         let (target, yaw_rate_target, tilt_rate) = match d.status {
-            FlightStatus::TakingOff => (Vector3::new(0.0, 0.0, p.takeoff_climb_mps), 0.0, 0.0),
+            // The autopilot slows its climb as it nears the height, as real automatic takeoffs do.
+            FlightStatus::TakingOff => {
+                let climb = (2.0 * (self.takeoff_height_m - d.position_m.z))
+                    .clamp(0.0, p.takeoff_climb_mps);
+                (Vector3::new(0.0, 0.0, climb), 0.0, 0.0)
+            }
             FlightStatus::Landing => (Vector3::new(0.0, 0.0, -p.autoland_descent_mps), 0.0, 0.0),
             _ => {
                 let c = self.command;
@@ -220,7 +228,9 @@ impl World {
         d.gimbal_tilt_rad =
             (d.gimbal_tilt_rad + rate * dt_s).clamp(p.gimbal_min_rad, p.gimbal_max_rad);
 
-        if d.status == FlightStatus::TakingOff && d.position_m.z >= self.takeoff_height_m {
+        if d.status == FlightStatus::TakingOff
+            && d.position_m.z >= self.takeoff_height_m - TAKEOFF_DONE_M
+        {
             d.status = FlightStatus::Flying;
         }
         if d.position_m.z <= 0.0 && d.velocity_mps.z <= 0.0 {

@@ -4,15 +4,24 @@ use crate::binary;
 
 #[test]
 fn unknown_marker_is_refused_with_the_valid_list() {
-    let out = binary().args(["fly", "--marker", "qr-code"]).output().expect("runs");
+    let out = binary()
+        .args(["fly", "--marker", "qr-code"])
+        .output()
+        .expect("runs");
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("qr-code") && err.contains("apriltag-48h12"), "{err}");
+    assert!(
+        err.contains("qr-code") && err.contains("apriltag-48h12"),
+        "{err}"
+    );
 }
 
 #[test]
 fn unknown_backend_is_refused_with_the_valid_list() {
-    let out = binary().args(["fly", "--backend", "px5"]).output().expect("runs");
+    let out = binary()
+        .args(["fly", "--backend", "px5"])
+        .output()
+        .expect("runs");
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("px5") && err.contains("sim"), "{err}");
@@ -24,15 +33,30 @@ fn a_typo_in_the_config_file_is_an_error_naming_it() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("control.toml");
     std::fs::write(&path, "[control]\nplanar_gain_pers = 0.3\n").expect("write");
-    let out = binary().args(["fly", "--config"]).arg(&path).output().expect("runs");
-    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = binary()
+        .args(["fly", "--config"])
+        .arg(&path)
+        .output()
+        .expect("runs");
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("planar_gain_pers") && err.contains("control.toml"), "{err}");
+    assert!(
+        err.contains("planar_gain_pers") && err.contains("control.toml"),
+        "{err}"
+    );
 }
 
 #[test]
 fn an_out_of_range_setting_is_a_usage_error() {
-    let out = binary().args(["fly", "--commit-height-m", "-1"]).output().expect("runs");
+    let out = binary()
+        .args(["fly", "--commit-height-m", "-1"])
+        .output()
+        .expect("runs");
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("commit_height_m"));
 }
@@ -43,7 +67,11 @@ fn a_broken_calibration_file_is_named() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("cam.yaml");
     std::fs::write(&path, "image_width: 960\n").expect("write");
-    let out = binary().args(["fly", "--camera-calibration"]).arg(&path).output().expect("runs");
+    let out = binary()
+        .args(["fly", "--camera-calibration"])
+        .arg(&path)
+        .output()
+        .expect("runs");
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("cam.yaml"));
 }

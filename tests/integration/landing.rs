@@ -20,7 +20,10 @@ fn args(extra: &[&str]) -> FlyArgs {
 
 /// Flies every argument set, two at a time (the machines have two cores).
 fn fly_all(sets: Vec<Vec<String>>) -> Vec<FlyReport> {
-    let chunks: Vec<Vec<Vec<String>>> = sets.chunks(sets.len().div_ceil(2)).map(|c| c.to_vec()).collect();
+    let chunks: Vec<Vec<Vec<String>>> = sets
+        .chunks(sets.len().div_ceil(2))
+        .map(|c| c.to_vec())
+        .collect();
     std::thread::scope(|s| {
         let handles: Vec<_> = chunks
             .into_iter()
@@ -36,7 +39,10 @@ fn fly_all(sets: Vec<Vec<String>>) -> Vec<FlyReport> {
                 })
             })
             .collect();
-        handles.into_iter().flat_map(|h| h.join().expect("no panic")).collect()
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("no panic"))
+            .collect()
     })
 }
 
@@ -44,13 +50,30 @@ fn fly_all(sets: Vec<Vec<String>>) -> Vec<FlyReport> {
 fn default_fly_json_lands_on_the_pad_precisely() {
     let out = binary().args(["fly", "--json"]).output().expect("runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(out.status.code(), Some(0), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let lines: Vec<&str> = stdout.lines().collect();
     assert_eq!(lines.len(), 1, "exactly one JSON object: {stdout}");
     let v: serde_json::Value = serde_json::from_str(lines[0]).expect("JSON");
     for key in [
-        "backend", "marker", "seed", "landed", "on_pad", "touchdown_error_m", "time_to_land_s", "phase_durations_s",
-        "pad_losses", "frames", "detections", "wrong_candidate_rate", "discontinuity_rate", "detect_ms_median",
+        "backend",
+        "marker",
+        "seed",
+        "landed",
+        "on_pad",
+        "touchdown_error_m",
+        "time_to_land_s",
+        "phase_durations_s",
+        "pad_losses",
+        "frames",
+        "detections",
+        "wrong_candidate_rate",
+        "discontinuity_rate",
+        "detect_ms_median",
     ] {
         assert!(v.get(key).is_some(), "missing {key}: {v}");
     }
@@ -58,7 +81,14 @@ fn default_fly_json_lands_on_the_pad_precisely() {
     let err = v["touchdown_error_m"].as_f64().expect("a number");
     assert!(err < DEFAULT_TOUCHDOWN_ERROR_M, "touchdown error {err}");
     let phases = v["phase_durations_s"].as_object().expect("object");
-    for p in ["takeoff", "search", "approach", "yaw_align", "descent", "landing_commit"] {
+    for p in [
+        "takeoff",
+        "search",
+        "approach",
+        "yaw_align",
+        "descent",
+        "landing_commit",
+    ] {
         assert!(phases.contains_key(p), "phase {p} missing: {phases:?}");
     }
 }
@@ -66,13 +96,29 @@ fn default_fly_json_lands_on_the_pad_precisely() {
 #[test]
 fn seeds_1_to_10_with_turned_pads_land_on_the_pad_with_paper_latency() {
     let sets: Vec<Vec<String>> = (1..=10u32)
-        .map(|seed| vec!["--seed".into(), seed.to_string(), "--pad-yaw".into(), (18 * (seed - 1)).to_string()])
+        .map(|seed| {
+            vec![
+                "--seed".into(),
+                seed.to_string(),
+                "--pad-yaw".into(),
+                (18 * (seed - 1)).to_string(),
+            ]
+        })
         .collect();
     let reports = fly_all(sets);
     let on_pad = reports.iter().filter(|r| r.on_pad).count();
     let summary: Vec<String> = reports
         .iter()
-        .map(|r| format!("seed {} yaw {}: on_pad {} err {:?} end {}", r.seed, r.pad_yaw_deg, r.on_pad, r.touchdown_error_m, r.final_phase))
+        .map(|r| {
+            format!(
+                "seed {} yaw {}: on_pad {} err {:?} end {}",
+                r.seed, r.pad_yaw_deg, r.on_pad, r.touchdown_error_m, r.final_phase
+            )
+        })
         .collect();
-    assert!(on_pad >= 9, "{on_pad} of 10 on the pad:\n{}", summary.join("\n"));
+    assert!(
+        on_pad >= 9,
+        "{on_pad} of 10 on the pad:\n{}",
+        summary.join("\n")
+    );
 }
