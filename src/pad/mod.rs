@@ -2,7 +2,7 @@
 //!
 //! Owns the pad's artwork (which point of the print is ink and which is paper), the sizes and
 //! places of its markers, and where the pad lies on the ground. Refuses I/O: writing files is
-//! the `export` submodule's job, and this module stays pure.
+//! [`export`]'s job (the one I/O edge), and this module stays pure.
 //!
 //! Design decision: the artwork is **analytic**. [`Pad::reflectance`] maps a point of the pad
 //! frame to its cell by arithmetic instead of reading a raster, so a rendered tag is exact at any
@@ -14,7 +14,7 @@
 //! its bottom edge, z into the print (down into the ground when the pad lies face up), metres.
 
 mod apriltag;
-
+pub mod export;
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
