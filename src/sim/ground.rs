@@ -171,7 +171,7 @@ impl GroundTexture {
 
     /// Reflectance at a ground point (east, north), metres, averaged over a footprint of
     /// `footprint_m` (the ground distance between neighbouring samples).
-    #[inline]
+    #[inline(always)]
     pub fn reflectance(&self, east_m: f32, north_m: f32, footprint_m: f32) -> f32 {
         let (u, v) = (east_m / TEXEL_M, north_m / TEXEL_M);
         let first = self.lookup(u, v, footprint_m / TEXEL_M);
@@ -184,7 +184,7 @@ impl GroundTexture {
     }
 
     /// Bilinear lookup in the mip level whose texels are about `footprint_texels` of level 0.
-    #[inline]
+    #[inline(always)]
     fn lookup(&self, u: f32, v: f32, footprint_texels: f32) -> f32 {
         // floor(log2(footprint)) from the float's exponent bits: exact for positive normals.
         let exponent = (footprint_texels.max(1.0).to_bits() >> 23) as i32 - 127;

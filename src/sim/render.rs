@@ -29,7 +29,8 @@ pub const HAZE_END_M: f32 = 60.0;
 pub const HAZE_START_M: f32 = 40.0;
 
 /// How frames are rendered.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RenderOptions {
     /// Samples per pixel along each axis (2 = 4 samples per pixel); 0 is treated as 1.
     pub supersample: u32,
@@ -73,6 +74,8 @@ pub struct Renderer {
     scratch: Vec<f32>,
     /// Normalised blur kernel, centre first; empty when there is no blur.
     kernel: Vec<f32>,
+    /// Standard normal quantiles for the noise ([`normal_quantiles`]).
+    quantiles: Vec<f32>,
 }
 
 impl std::fmt::Debug for Renderer {
@@ -137,6 +140,7 @@ impl Renderer {
                 vec![0.0; w * h]
             },
             kernel,
+            quantiles: normal_quantiles(),
         }
     }
 
@@ -175,7 +179,7 @@ impl Renderer {
                 h as usize,
             );
         }
-        expose(&self.radiance, self.options, rng, out);
+        expose(&self.radiance, self.options, &self.quantiles, rng, out);
     }
 
     /// Fills `radiance` with each pixel's mean reflectance.
@@ -315,9 +319,48 @@ fn blur(image: &mut [f32], scratch: &mut [f32], kernel: &[f32], w: usize, h: usi
     }
 }
 
-/// Converts reflectance to grey levels, adds Gaussian noise (Box-Muller, two values per draw of
-/// the generator) and quantises.
-fn expose(radiance: &[f32], options: RenderOptions, rng: &mut StdRng, out: &mut GrayImage) {
+/// Knots of the standard normal quantile table that shapes the sensor noise.
+const NOISE_KNOTS: usize = 4096;
+
+/// The standard normal quantile function at `(k + 0.5) / NOISE_KNOTS`, scaled to unit variance.
+///
+/// Drawing noise is then one table read per pixel instead of a logarithm and a sine; the tails
+/// are cut at about 3.5 sd, which a sensor's noise does not miss.
+fn normal_quantiles() -> Vec<f32> {
+    // The normal CDF on a fine grid by the trapezoid rule, inverted by walking it.
+    const SPAN: f64 = 8.0;
+    const STEPS: usize = 64_000;
+    let dx = 2.0 * SPAN / STEPS as f64;
+    let pdf = |x: f64| (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    let mut table = Vec::with_capacity(NOISE_KNOTS);
+    let (mut x, mut cdf) = (-SPAN, 0.0);
+    for k in 0..NOISE_KNOTS {
+        let p = (k as f64 + 0.5) / NOISE_KNOTS as f64;
+        while cdf < p {
+            let next = cdf + 0.5 * dx * (pdf(x) + pdf(x + dx));
+            if next >= p {
+                // Linear between the grid points.
+                let x_at = x + dx * (p - cdf) / (next - cdf);
+                table.push(x_at);
+                break;
+            }
+            cdf = next;
+            x += dx;
+        }
+    }
+    let var = table.iter().map(|v| v * v).sum::<f64>() / table.len() as f64;
+    table.into_iter().map(|v| (v / var.sqrt()) as f32).collect()
+}
+
+/// Converts reflectance to grey levels, adds Gaussian noise (a quantile-table draw per pixel, two
+/// pixels per 64 random bits) and quantises.
+fn expose(
+    radiance: &[f32],
+    options: RenderOptions,
+    quantiles: &[f32],
+    rng: &mut StdRng,
+    out: &mut GrayImage,
+) {
     let gain = options.exposure;
     let sd = options.noise_sd;
     let quantise = |v: f32| (v + 0.5).clamp(0.0, 255.0) as u8;
@@ -328,28 +371,18 @@ fn expose(radiance: &[f32], options: RenderOptions, rng: &mut StdRng, out: &mut 
         }
         return;
     }
+    let mask = quantiles.len() - 1;
+    let draw = |bits: u32| quantiles[(bits >> 20) as usize & mask];
     let mut outs = pixels.chunks_exact_mut(2);
     let mut ins = radiance.chunks_exact(2);
     for (o, r) in (&mut outs).zip(&mut ins) {
-        let (n0, n1) = gaussian_pair(rng.next_u64());
-        o[0] = quantise(r[0] * gain + sd * n0);
-        o[1] = quantise(r[1] * gain + sd * n1);
+        let bits = rng.next_u64();
+        o[0] = quantise(r[0] * gain + sd * draw(bits as u32));
+        o[1] = quantise(r[1] * gain + sd * draw((bits >> 32) as u32));
     }
     if let ([o], [r]) = (outs.into_remainder(), ins.remainder()) {
-        let (n0, _) = gaussian_pair(rng.next_u64());
-        *o = quantise(r * gain + sd * n0);
+        *o = quantise(r * gain + sd * draw(rng.next_u64() as u32));
     }
-}
-
-/// Two independent standard normal values from 64 random bits (Box-Muller).
-#[inline]
-fn gaussian_pair(bits: u64) -> (f32, f32) {
-    // u1 in (0, 1]: never 0, so the logarithm is finite.
-    let u1 = ((bits >> 40) as f32 + 1.0) * (1.0 / 16_777_216.0);
-    let u2 = ((bits & 0xFF_FFFF) as f32) * (1.0 / 16_777_216.0);
-    let radius = (-2.0 * u1.ln()).sqrt();
-    let (s, c) = (std::f32::consts::TAU * u2).sin_cos();
-    (radius * c, radius * s)
 }
 
 /// The pose of a camera at `eye_enu` looking at `target_enu` (world ENU, metres), level: image
@@ -710,7 +743,7 @@ mod tests {
         let radiance = vec![0.5f32; 20_000];
         let mut out = GrayImage::new(200, 100);
         let mut rng = StdRng::seed_from_u64(1);
-        expose(&radiance, options, &mut rng, &mut out);
+        expose(&radiance, options, &normal_quantiles(), &mut rng, &mut out);
         let v: Vec<f64> = out.as_raw().iter().map(|&p| p as f64).collect();
         let mean = v.iter().sum::<f64>() / v.len() as f64;
         let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
