@@ -7,8 +7,8 @@
 //! Design decision: the artwork is **analytic**. [`Pad::reflectance`] maps a point of the pad
 //! frame to its cell by arithmetic instead of reading a raster, so a rendered tag is exact at any
 //! resolution and distance, and the printed pad and the simulated one cannot differ by a
-//! resampling step. Each fiducial system supplies one private [`Artwork`] implementation,
-//! registered by one line in [`build_artwork`].
+//! resampling step. Each fiducial system supplies one private `Artwork` implementation,
+//! registered by one line in `build_artwork`.
 //!
 //! Pad frame (fiducials.md §0): origin at the pad centre, x to the right of the print, y toward
 //! its bottom edge, z into the print (down into the ground when the pad lies face up), metres.

@@ -6,10 +6,13 @@
 //! where the camera and the pad are comes from the caller, and the pad's look comes from
 //! [`crate::pad`], so the rendered pad is the printed one.
 //!
-//! Design decision: every sample's undistorted ray is computed once in [`Renderer::new`] (one
+//! Design decisions: every sample's undistorted ray is computed once in [`Renderer::new`] (one
 //! table for the camera's lifetime), so a frame is a rotation, a plane intersection and a lookup
-//! per sample, whatever the distortion. Rays are cast in the pad frame (z down into the ground),
-//! which keeps the numbers near the pad small and exact enough in `f32`.
+//! per sample, whatever the distortion. Only pixels near the pad or the horizon are
+//! supersampled; a pixel of open ground takes one ray and one mip-mapped texture lookup sized to
+//! its footprint, which anti-aliases the texture and keeps a frame cheap. Rays are cast in the
+//! pad frame (z down into the ground), which keeps the numbers near the pad small and exact
+//! enough in `f32`.
 
 use image::GrayImage;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
