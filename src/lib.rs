@@ -14,5 +14,6 @@
 
 pub mod camera;
 pub mod fiducial;
+pub mod pad;
 pub mod pose;
 pub mod types;

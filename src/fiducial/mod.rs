@@ -6,6 +6,7 @@
 
 pub mod apriltag;
 pub mod tag_family;
+pub mod whycode;
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 use thiserror::Error;
@@ -80,6 +81,18 @@ pub enum Kind {
     #[value(name = "apriltag-36h11")]
     #[serde(rename = "apriltag-36h11")]
     AprilTag36h11,
+    /// WhyCode with the original "arclength" choice rule (fiducials.md §6.1).
+    #[value(name = "whycode", alias = "whycode-orig")]
+    #[serde(rename = "whycode", alias = "whycode-orig")]
+    WhycodeOrig,
+    /// WhyCode with the radial edge-line choice rule (fiducials.md §6.2).
+    #[value(name = "whycode-ellipse")]
+    #[serde(rename = "whycode-ellipse")]
+    WhycodeEllipse,
+    /// Several coplanar WhyCode markers, the pad pose from their plane (fiducials.md §6.3).
+    #[value(name = "whycode-multi")]
+    #[serde(rename = "whycode-multi")]
+    WhycodeMulti,
 }
 
 impl Kind {
@@ -89,6 +102,9 @@ impl Kind {
             Kind::AprilTag48h12 => "apriltag-48h12",
             Kind::AprilTag41h12 => "apriltag-41h12",
             Kind::AprilTag36h11 => "apriltag-36h11",
+            Kind::WhycodeOrig => "whycode",
+            Kind::WhycodeEllipse => "whycode-ellipse",
+            Kind::WhycodeMulti => "whycode-multi",
         }
     }
 }
@@ -150,6 +166,9 @@ pub fn build(
     match kind {
         Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 => Ok(Box::new(
             apriltag::AprilTagDetector::new(kind, camera, markers)?,
+        )),
+        Kind::WhycodeOrig | Kind::WhycodeEllipse | Kind::WhycodeMulti => Ok(Box::new(
+            whycode::WhycodeDetector::new(kind, camera, markers)?,
         )),
     }
 }

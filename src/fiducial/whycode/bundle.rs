@@ -1,0 +1,483 @@
+//! WhyCode Multi: one pad pose from several coplanar markers (fiducials.md §6.3, "ours").
+//!
+//! Owns the plane fit through the member centres, the in-plane rotation by a 2-D Procrustes fit
+//! to the layout, the refinement on every member's image points, and the second candidate.
+//! Refuses collinear members (W4): the middle singular value of the centred member centres must be
+//! above [`COLLINEAR_RATIO`] of the largest (the smallest is the plane's thickness, ≈ 0 for any
+//! coplanar set, so the spec's "smallest above 10 %" can only mean the smallest in-plane one).
+//! The design decision a reader may question: the refinement fits all four image points of each
+//! member (centre and axis ends, predicted through the member circle's exact image conic), not
+//! only the centres, because three centres alone have up to four exact P3P fits; and the second
+//! candidate is the refinement started from the members' other normals, so that the pose stage
+//! always gets two pad poses.
+
+use nalgebra::{Matrix3, Matrix6, Point2, Rotation3, UnitQuaternion, Vector2, Vector3, Vector6};
+
+use super::ellipse::predicted_points;
+use crate::camera::CameraModel;
+use crate::fiducial::PoseCandidate;
+
+/// Members are collinear when the middle singular value of their centred centres is at most this
+/// fraction of the largest (§6.3 "ours" step 1).
+pub const COLLINEAR_RATIO: f64 = 0.10;
+/// Fewest members for the plane fit; with fewer, the single-marker rule applies.
+pub const MIN_PLANE_MEMBERS: usize = 3;
+/// The members' decoded in-plane angles must agree with the layout fit within this, radians
+/// (20°, §6.3 "ours" step 2); otherwise the bundle is refused this frame.
+pub const MAX_ANGLE_DISAGREEMENT_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+/// Levenberg–Marquardt iterations of the refinement.
+const REFINE_ITERATIONS: usize = 12;
+/// Central-difference step of the refinement's Jacobian: radians for the rotation, and metres
+/// scaled by the mean depth for the translation.
+const REFINE_STEP: f64 = 1e-6;
+/// Initial Levenberg–Marquardt damping, relative to the normal matrix's mean diagonal.
+const INITIAL_DAMPING: f64 = 1e-3;
+
+/// One detected member as the bundle needs it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BundleMember {
+    /// The member's centre on the pad (pad frame, x right, y down), metres.
+    pub offset_m: Vector2<f64>,
+    /// The member's outer diameter, metres.
+    pub diameter_m: f64,
+    /// The member's observed image points (centre, major ends, minor end), distorted pixels.
+    pub observed: [Point2<f64>; 4],
+    /// Both candidates' `cam_from_marker` rotations (each member is upright on the pad).
+    pub rotations: [UnitQuaternion<f64>; 2],
+    /// Both candidates' circle centres, optical frame, metres.
+    pub centres_m: [Vector3<f64>; 2],
+    /// Index of the member's own choice (0 or 1).
+    pub chosen: usize,
+}
+
+impl BundleMember {
+    fn normal(&self, i: usize) -> Vector3<f64> {
+        self.rotations[i] * Vector3::z()
+    }
+}
+
+/// The pad pose found from the members.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BundlePose {
+    /// `cam_from_pad` candidates, the chosen first; score = reprojection RMS over every member's
+    /// image points, pixels.
+    pub candidates: [PoseCandidate; 2],
+    /// How many members the pose used.
+    pub members_used: usize,
+    /// True when the plane fit was used (≥ 3 non-collinear members); false for the single-member
+    /// fallback.
+    pub from_plane: bool,
+}
+
+/// Scratch for the bundle fit, sized for the pad's member count.
+#[derive(Debug, Clone)]
+pub struct BundleSolver {
+    residual: Vec<f64>,
+    perturbed: Vec<f64>,
+    jacobian: Vec<[f64; 6]>,
+}
+
+impl BundleSolver {
+    /// Buffers for up to `max_members` members.
+    pub fn new(max_members: usize) -> Self {
+        let n = 8 * max_members.max(1);
+        BundleSolver {
+            residual: vec![0.0; n],
+            perturbed: vec![0.0; n],
+            jacobian: vec![[0.0; 6]; n],
+        }
+    }
+
+    /// Fits the pad pose to `members` (§6.3 "ours"). With fewer than [`MIN_PLANE_MEMBERS`] or
+    /// collinear members, the largest member's (longest image major axis) own two candidates are
+    /// moved to the pad origin. `None` when nothing can be fitted or the angle check fails.
+    pub fn solve(&mut self, camera: &CameraModel, members: &[BundleMember]) -> Option<BundlePose> {
+        let axis = |m: &BundleMember| (m.observed[1] - m.observed[2]).norm();
+        let first = members.iter().max_by(|a, b| axis(a).total_cmp(&axis(b)))?;
+        let plane = if members.len() >= MIN_PLANE_MEMBERS {
+            plane_normal(members)
+        } else {
+            None
+        };
+        let Some(normal_a) = plane else {
+            return self.single_member(camera, first, members);
+        };
+        let (r_a, t_a) = layout_fit(members, &normal_a, |m| m.centres_m[m.chosen])?;
+        if !angles_agree(members, &r_a) {
+            return None;
+        }
+        // The second start: each member's candidate farther from the plane normal.
+        let mut n_b = Vector3::zeros();
+        for m in members {
+            let (n0, n1) = (m.normal(0), m.normal(1));
+            n_b += if n0.dot(&normal_a) < n1.dot(&normal_a) {
+                n0
+            } else {
+                n1
+            };
+        }
+        let n_b = n_b.try_normalize(1e-12).unwrap_or(normal_a);
+        let (r_b, t_b) = layout_fit(members, &n_b, |m| m.centres_m[m.chosen]).unwrap_or((r_a, t_a));
+        let a = self.refine(camera, members, r_a, t_a);
+        let b = self.refine(camera, members, r_b, t_b);
+        let (a, b) = match (a, b) {
+            (Some(a), Some(b)) => (a, b),
+            (Some(a), None) => (a, a),
+            (None, Some(b)) => (b, b),
+            (None, None) => return None,
+        };
+        let [c0, c1] = [a, b].map(|(r, t, rms)| PoseCandidate {
+            rotation: r,
+            translation_m: t,
+            reprojection_rms_px: rms,
+            score: rms,
+        });
+        let candidates = if c1.reprojection_rms_px < c0.reprojection_rms_px {
+            [c1, c0]
+        } else {
+            [c0, c1]
+        };
+        Some(BundlePose {
+            candidates,
+            members_used: members.len(),
+            from_plane: true,
+        })
+    }
+
+    /// The fallback: the first member's own candidates moved to the pad origin.
+    fn single_member(
+        &mut self,
+        camera: &CameraModel,
+        member: &BundleMember,
+        members: &[BundleMember],
+    ) -> Option<BundlePose> {
+        let mut out = [None, None];
+        for (slot, i) in [member.chosen, 1 - member.chosen].into_iter().enumerate() {
+            let r = member.rotations[i];
+            let offset = Vector3::new(member.offset_m.x, member.offset_m.y, 0.0);
+            let t = member.centres_m[i] - r * offset;
+            let rms = self.rms(camera, members, &r, &t)?;
+            out[slot] = Some(PoseCandidate {
+                rotation: r,
+                translation_m: t,
+                reprojection_rms_px: rms,
+                score: rms,
+            });
+        }
+        Some(BundlePose {
+            candidates: [out[0]?, out[1]?],
+            members_used: members.len(),
+            from_plane: false,
+        })
+    }
+
+    /// Fills `out` with the residuals (predicted − observed, pixels) of every member's points.
+    fn residuals(
+        camera: &CameraModel,
+        members: &[BundleMember],
+        r: &UnitQuaternion<f64>,
+        t: &Vector3<f64>,
+        out: &mut [f64],
+    ) -> Option<()> {
+        let normal = r * Vector3::z();
+        for (j, m) in members.iter().enumerate() {
+            let centre = r * Vector3::new(m.offset_m.x, m.offset_m.y, 0.0) + t;
+            let pred = predicted_points(camera, &normal, &centre, m.diameter_m, &m.observed)?;
+            for k in 0..4 {
+                out[8 * j + 2 * k] = pred[k].x - m.observed[k].x;
+                out[8 * j + 2 * k + 1] = pred[k].y - m.observed[k].y;
+            }
+        }
+        Some(())
+    }
+
+    fn rms(
+        &mut self,
+        camera: &CameraModel,
+        members: &[BundleMember],
+        r: &UnitQuaternion<f64>,
+        t: &Vector3<f64>,
+    ) -> Option<f64> {
+        let n = 8 * members.len();
+        Self::residuals(camera, members, r, t, &mut self.residual[..n])?;
+        Some(rms_of(&self.residual[..n]))
+    }
+
+    /// Levenberg–Marquardt on the pixel residuals; returns the pose and its RMS, pixels.
+    fn refine(
+        &mut self,
+        camera: &CameraModel,
+        members: &[BundleMember],
+        r0: UnitQuaternion<f64>,
+        t0: Vector3<f64>,
+    ) -> Option<(UnitQuaternion<f64>, Vector3<f64>, f64)> {
+        let n = 8 * members.len();
+        let (mut r, mut t) = (r0, t0);
+        let mut cost = self.rms(camera, members, &r, &t)?;
+        let mut lambda = None;
+        let depth = t.z.abs().max(1e-3);
+        for _ in 0..REFINE_ITERATIONS {
+            Self::residuals(camera, members, &r, &t, &mut self.residual[..n])?;
+            for p in 0..6 {
+                let h = if p < 3 {
+                    REFINE_STEP
+                } else {
+                    REFINE_STEP * depth
+                };
+                for sign in [1.0, -1.0] {
+                    let (rp, tp) = perturb(&r, &t, p, sign * h);
+                    Self::residuals(camera, members, &rp, &tp, &mut self.perturbed[..n])?;
+                    for i in 0..n {
+                        let d = self.perturbed[i] * sign / (2.0 * h);
+                        if sign > 0.0 {
+                            self.jacobian[i][p] = d;
+                        } else {
+                            self.jacobian[i][p] += d;
+                        }
+                    }
+                }
+            }
+            let mut jtj = Matrix6::zeros();
+            let mut jtr = Vector6::zeros();
+            for i in 0..n {
+                let row = Vector6::from_column_slice(&self.jacobian[i]);
+                jtj += row * row.transpose();
+                jtr += row * self.residual[i];
+            }
+            let mean_diag = jtj.trace() / 6.0;
+            let mut lam = lambda.unwrap_or(INITIAL_DAMPING * mean_diag.max(1e-12));
+            let mut improved = false;
+            for _ in 0..6 {
+                let mut a = jtj;
+                for d in 0..6 {
+                    a[(d, d)] += lam;
+                }
+                let Some(step) = a.cholesky().map(|c| c.solve(&-jtr)) else {
+                    lam *= 10.0;
+                    continue;
+                };
+                let rn =
+                    UnitQuaternion::from_scaled_axis(Vector3::new(step[0], step[1], step[2])) * r;
+                let tn = t + Vector3::new(step[3], step[4], step[5]);
+                match self.rms(camera, members, &rn, &tn) {
+                    Some(c) if c < cost => {
+                        (r, t, cost) = (rn, tn, c);
+                        lam /= 10.0;
+                        improved = true;
+                        break;
+                    }
+                    _ => lam *= 10.0,
+                }
+            }
+            lambda = Some(lam);
+            if !improved {
+                break;
+            }
+        }
+        Some((r, t, cost))
+    }
+}
+
+fn rms_of(res: &[f64]) -> f64 {
+    if res.is_empty() {
+        return 0.0;
+    }
+    (res.iter().map(|x| x * x).sum::<f64>() / res.len() as f64).sqrt()
+}
+
+fn perturb(
+    r: &UnitQuaternion<f64>,
+    t: &Vector3<f64>,
+    p: usize,
+    h: f64,
+) -> (UnitQuaternion<f64>, Vector3<f64>) {
+    let mut v = [0.0; 6];
+    v[p] = h;
+    (
+        UnitQuaternion::from_scaled_axis(Vector3::new(v[0], v[1], v[2])) * r,
+        t + Vector3::new(v[3], v[4], v[5]),
+    )
+}
+
+/// The plane normal through the members' chosen centres, pointing away from the camera; `None`
+/// when they are collinear (§6.3 step 3 and "ours" step 1).
+pub fn plane_normal(members: &[BundleMember]) -> Option<Vector3<f64>> {
+    let k = members.len() as f64;
+    let c = members
+        .iter()
+        .map(|m| m.centres_m[m.chosen])
+        .sum::<Vector3<f64>>()
+        / k;
+    let mut scatter = Matrix3::zeros();
+    for m in members {
+        let d = m.centres_m[m.chosen] - c;
+        scatter += d * d.transpose();
+    }
+    let eig = scatter.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    // Singular values of the centred matrix are the square roots of the scatter's eigenvalues.
+    let s_max = eig.eigenvalues[order[0]].max(0.0).sqrt();
+    let s_mid = eig.eigenvalues[order[1]].max(0.0).sqrt();
+    if !(s_max > 0.0) || s_mid <= COLLINEAR_RATIO * s_max {
+        return None;
+    }
+    let mut n: Vector3<f64> = eig.eigenvectors.column(order[2]).into_owned();
+    if n.z < 0.0 {
+        n = -n;
+    }
+    Some(n.normalize())
+}
+
+/// In-plane rotation by 2-D Procrustes of the members' centres (projected into the plane with
+/// normal `normal`) onto their layout offsets; returns `cam_from_pad` and the pad origin.
+pub fn layout_fit(
+    members: &[BundleMember],
+    normal: &Vector3<f64>,
+    centre_of: impl Fn(&BundleMember) -> Vector3<f64>,
+) -> Option<(UnitQuaternion<f64>, Vector3<f64>)> {
+    let n = normal.try_normalize(1e-12)?;
+    let helper = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let b1 = helper.cross(&n).normalize();
+    let b2 = n.cross(&b1);
+    let k = members.len() as f64;
+    let c = members.iter().map(&centre_of).sum::<Vector3<f64>>() / k;
+    let q_mean = members.iter().map(|m| m.offset_m).sum::<Vector2<f64>>() / k;
+    let (mut s_cos, mut s_sin) = (0.0, 0.0);
+    for m in members {
+        let d = centre_of(m) - c;
+        let p = Vector2::new(d.dot(&b1), d.dot(&b2));
+        let q = m.offset_m - q_mean;
+        s_cos += q.dot(&p);
+        s_sin += q.x * p.y - q.y * p.x;
+    }
+    let psi = s_sin.atan2(s_cos);
+    let x_m = psi.cos() * b1 + psi.sin() * b2;
+    let y_m = n.cross(&x_m);
+    let r = Matrix3::from_columns(&[x_m, y_m, n]);
+    let r = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    let t = c - r * Vector3::new(q_mean.x, q_mean.y, 0.0);
+    Some((r, t))
+}
+
+/// True when the circular mean of the members' decoded in-plane angles, relative to `r`,
+/// is within [`MAX_ANGLE_DISAGREEMENT_RAD`] (W3: a circular mean, not an arithmetic one).
+fn angles_agree(members: &[BundleMember], r: &UnitQuaternion<f64>) -> bool {
+    let (x_pad, y_pad) = (r * Vector3::x(), r * Vector3::y());
+    let (mut sc, mut ss) = (0.0, 0.0);
+    for m in members {
+        let x_m = m.rotations[m.chosen] * Vector3::x();
+        let ang = x_m.dot(&y_pad).atan2(x_m.dot(&x_pad));
+        sc += ang.cos();
+        ss += ang.sin();
+    }
+    ss.atan2(sc).abs() <= MAX_ANGLE_DISAGREEMENT_RAD
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fiducial::whycode::circle_pose::{circle_poses, ellipse_of_circle};
+
+    /// Noise-free members: the fit must recover the pose to well below a millimetre / 0.1°.
+    const POSE_TOL_M: f64 = 1e-4;
+    const ANGLE_TOL_RAD: f64 = 1e-3;
+
+    fn member_at(
+        camera: &CameraModel,
+        r: &UnitQuaternion<f64>,
+        t: &Vector3<f64>,
+        offset: Vector2<f64>,
+        d: f64,
+    ) -> BundleMember {
+        let normal = r * Vector3::z();
+        let centre = r * Vector3::new(offset.x, offset.y, 0.0) + t;
+        let e = ellipse_of_circle(&normal, &centre, d).expect("visible");
+        let cands = circle_poses(&e, d).expect("ellipse");
+        let to_px = |p: Vector2<f64>| camera.project(&Vector3::new(p.x, p.y, 1.0)).expect("front");
+        let c = e.centre.coords;
+        let minor = Vector2::new(e.major_dir.y, -e.major_dir.x);
+        let observed = [
+            to_px(c),
+            to_px(c + e.a * e.major_dir),
+            to_px(c - e.a * e.major_dir),
+            to_px(c + e.b * minor),
+        ];
+        // Each candidate keeps the true in-plane direction projected into its own plane.
+        let rotations = cands.map(|cp| {
+            let x = r * Vector3::x();
+            let x = (x - cp.normal * x.dot(&cp.normal)).normalize();
+            let y = cp.normal.cross(&x);
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                Matrix3::from_columns(&[x, y, cp.normal]),
+            ))
+        });
+        // Deliberately choose the wrong candidate, as a bad single-marker rule might.
+        let chosen = if (cands[0].normal - normal).norm() < (cands[1].normal - normal).norm() {
+            1
+        } else {
+            0
+        };
+        BundleMember {
+            offset_m: offset,
+            diameter_m: d,
+            observed,
+            rotations,
+            centres_m: cands.map(|c| c.centre_m),
+            chosen,
+        }
+    }
+
+    #[test]
+    fn plane_fit_recovers_the_pad_even_when_every_member_chose_wrong() {
+        let camera = CameraModel::spark();
+        let r = UnitQuaternion::from_euler_angles(0.6, -0.2, 0.9);
+        let t = Vector3::new(0.1, -0.05, 1.5);
+        let offsets = [
+            Vector2::new(0.0, 0.0),
+            Vector2::new(0.11, -0.10),
+            Vector2::new(-0.12, -0.11),
+            Vector2::new(0.11, 0.12),
+            Vector2::new(-0.12, 0.11),
+        ];
+        let members: Vec<_> = offsets
+            .iter()
+            .map(|&o| member_at(&camera, &r, &t, o, 0.1))
+            .collect();
+        let mut solver = BundleSolver::new(5);
+        let pose = solver.solve(&camera, &members).expect("fits");
+        assert!(pose.from_plane);
+        let best = &pose.candidates[0];
+        assert!(
+            (best.translation_m - t).norm() < POSE_TOL_M,
+            "{}",
+            best.translation_m
+        );
+        assert!(
+            best.rotation.angle_to(&r) < ANGLE_TOL_RAD,
+            "{}",
+            best.rotation.angle_to(&r)
+        );
+        assert!(best.reprojection_rms_px < 1e-3);
+    }
+
+    #[test]
+    fn collinear_members_fall_back_to_one_member() {
+        let camera = CameraModel::spark();
+        let r = UnitQuaternion::from_euler_angles(0.5, 0.0, 0.0);
+        let t = Vector3::new(0.0, 0.0, 2.0);
+        let members: Vec<_> = [-0.1, 0.0, 0.1]
+            .iter()
+            .map(|&x| member_at(&camera, &r, &t, Vector2::new(x, 0.0), 0.08))
+            .collect();
+        assert!(plane_normal(&members).is_none());
+        let pose = BundleSolver::new(3)
+            .solve(&camera, &members)
+            .expect("fallback");
+        assert!(!pose.from_plane);
+    }
+}
