@@ -32,7 +32,7 @@ pub mod orientation;
 pub mod ring;
 pub mod segment;
 
-use nalgebra::{Point2, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Point2, UnitQuaternion, Vector3};
 
 use self::ambiguity::{arclength_choice, radial_choice, radial_edges, Choice, RadialEdges};
 use self::bundle::{BundleMember, BundlePose, BundleSolver};
@@ -450,18 +450,14 @@ impl WhycodeDetector {
             centre_m: p.centre_m * d,
         });
         let points = image_points(blob);
-        let major = Vector2::new(blob.v0, blob.v1);
+        // The zero mark's image point on the chosen candidate's sampled ring.
+        let (zx, zy) = sample_ellipses[chosen].point(theta0, 2.0);
+        let zero_mark = Point2::new(zx, zy);
         let mut rotations = [UnitQuaternion::identity(); 2];
         let mut rms = [f64::INFINITY; 2];
         for i in 0..2 {
-            rotations[i] = marker_rotation(
-                camera,
-                &poses[i].normal,
-                &poses[i].centre_m,
-                d,
-                &major,
-                theta0,
-            )?;
+            rotations[i] =
+                marker_rotation(camera, &poses[i].normal, &poses[i].centre_m, &zero_mark)?;
             if let Some(pred) =
                 predicted_points(camera, &poses[i].normal, &poses[i].centre_m, d, &points)
             {
@@ -631,3 +627,6 @@ impl Detector for WhycodeDetector {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,379 @@
+//! Detector tests on rendered frames (fiducials.md §13).
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+use super::*;
+use crate::camera::CameraModel;
+use crate::pad::whycode_art::{WhycodeArt, WhycodeBundleLayout};
+use crate::types::{Frame, Timestamp};
+
+/// Grey level of reflectance 1 in the test renders.
+const GAIN: f64 = 255.0;
+/// Supersampling per axis near the markers (anti-aliasing).
+const AA: usize = 4;
+
+/// A tiny per-pixel perspective render of a planar drawing at `cam_from_pad` (test helper until
+/// the simulator's renderer lands): rays through each pixel hit the pad plane, the drawing gives
+/// the reflectance; pixels near a marker are supersampled.
+fn render(
+    camera: &CameraModel,
+    cam_from_pad: &Isometry3<f64>,
+    reflectance: &dyn Fn(f64, f64) -> f32,
+    near_marker: &dyn Fn(f64, f64) -> bool,
+    noise_sigma: f64,
+    rng: &mut StdRng,
+) -> image::GrayImage {
+    let (w, h) = (camera.width, camera.height);
+    let n = cam_from_pad.rotation * Vector3::z();
+    let t = cam_from_pad.translation.vector;
+    let inv = cam_from_pad.inverse();
+    let hit = |px: f64, py: f64| -> Option<(f64, f64)> {
+        let q = camera.normalise(&nalgebra::Point2::new(px, py));
+        let d = Vector3::new(q.x, q.y, 1.0);
+        let denom = n.dot(&d);
+        if denom.abs() < 1e-12 {
+            return None;
+        }
+        let lambda = n.dot(&t) / denom;
+        if lambda <= 0.0 {
+            return None;
+        }
+        let p = inv * nalgebra::Point3::from(d * lambda);
+        Some((p.x, p.y))
+    };
+    let mut img = image::GrayImage::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            let (fx, fy) = (x as f64, y as f64);
+            let value = match hit(fx, fy) {
+                None => 0.5,
+                Some((mx, my)) if !near_marker(mx, my) => reflectance(mx, my) as f64,
+                Some(_) => {
+                    let mut sum = 0.0;
+                    for i in 0..AA {
+                        for j in 0..AA {
+                            let sx = fx - 0.5 + (i as f64 + 0.5) / AA as f64;
+                            let sy = fy - 0.5 + (j as f64 + 0.5) / AA as f64;
+                            sum += hit(sx, sy).map_or(0.5, |(a, b)| reflectance(a, b) as f64);
+                        }
+                    }
+                    sum / (AA * AA) as f64
+                }
+            };
+            let noise = if noise_sigma > 0.0 {
+                // Box–Muller.
+                let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random());
+                noise_sigma * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+            } else {
+                0.0
+            };
+            let g = (value * GAIN + noise).round().clamp(0.0, 255.0);
+            img.put_pixel(x, y, image::Luma([g as u8]));
+        }
+    }
+    img
+}
+
+fn frame(img: image::GrayImage, seq: u64) -> Frame {
+    Frame {
+        seq,
+        capture_time: Timestamp::ZERO,
+        image: img,
+    }
+}
+
+/// `cam_from_marker` of a marker at `t`, tilted by `tilt_rad` about an image-plane axis at
+/// `tilt_axis_rad`, and turned in its plane by `phi_rad` counter-clockwise on the page.
+fn pose(t: Vector3<f64>, tilt_rad: f64, tilt_axis_rad: f64, phi_rad: f64) -> Isometry3<f64> {
+    let axis =
+        nalgebra::Unit::new_normalize(Vector3::new(tilt_axis_rad.cos(), tilt_axis_rad.sin(), 0.0));
+    let r = UnitQuaternion::from_axis_angle(&axis, tilt_rad)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -phi_rad);
+    Isometry3::from_parts(Translation3::from(t), r)
+}
+
+fn single_marker_view(
+    camera: &CameraModel,
+    art: &WhycodeArt,
+    cam_from_marker: &Isometry3<f64>,
+    noise_sigma: f64,
+    rng: &mut StdRng,
+) -> Frame {
+    let r = art.diameter_m() / 2.0 * 1.05;
+    let img = render(
+        camera,
+        cam_from_marker,
+        &|x, y| art.reflectance(x, y),
+        &|x, y| x * x + y * y < r * r,
+        noise_sigma,
+        rng,
+    );
+    frame(img, 1)
+}
+
+/// In-plane angle of `est` relative to `truth` about the true normal, radians.
+fn yaw_error(truth: &UnitQuaternion<f64>, est: &UnitQuaternion<f64>) -> f64 {
+    let (xt, n) = (truth * Vector3::x(), truth * Vector3::z());
+    let xe = est * Vector3::x();
+    xt.cross(&xe).dot(&n).atan2(xt.dot(&xe))
+}
+
+fn normal_error(truth: &UnitQuaternion<f64>, est: &UnitQuaternion<f64>) -> f64 {
+    let (a, b) = (truth * Vector3::z(), est * Vector3::z());
+    a.dot(&b).clamp(-1.0, 1.0).acos()
+}
+
+fn spec_for(art: &WhycodeArt) -> MarkerSpec {
+    art.spec(Vector2::zeros())
+}
+
+/// The single pad's marker diameter, metres (a 0.36 m pad).
+fn pad_diameter_m() -> f64 {
+    WhycodeArt::single_for_pad_width(0.36)
+        .expect("valid width")
+        .diameter_m()
+}
+
+/// The decoded in-plane angle is quantised by the 720 ring samples (0.5°) and the phase
+/// truncation (up to one more sample), plus the affine approximation of perspective at close
+/// range and steep tilt.
+const YAW_TOL_RAD: f64 = 1.5 * std::f64::consts::PI / 180.0;
+/// At tilts of at least [`NORMAL_CHECK_MIN_TILT_DEG`], a candidate's normal is within this of
+/// the truth (§13.1: 2°): the moments of an anti-aliased disc of tens of pixels give its axes to
+/// a fraction of a pixel. Nearer fronto-parallel the normal is ill-conditioned (a 0.2 px axis
+/// error at 30 px is 8° of tilt), so it is not checked there.
+const NORMAL_TOL_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+/// Tilt from which the normal is checked, degrees (§13.1).
+const NORMAL_CHECK_MIN_TILT_DEG: f64 = 25.0;
+/// The candidate's centre is within this fraction of the distance of the truth.
+const POSITION_TOL_FRACTION: f64 = 0.02;
+/// Renders whose image minor axis (outer diameter) is below this are too small to decode 16
+/// half-cells on the ring (about 1.5 px per half-cell on the minor axis) and are not expected to
+/// decode.
+const MIN_DECODABLE_MINOR_PX: f64 = 24.0;
+/// Grey noise of the render-round-trip frames, grey levels (a clean sensor).
+const ROUND_TRIP_NOISE: f64 = 2.0;
+
+#[test]
+fn render_round_trips_decode_id_yaw_and_pose() {
+    let camera = CameraModel::spark();
+    let d = pad_diameter_m();
+    let mut rng = StdRng::seed_from_u64(7);
+    let ids = [1u32, 5, 17, 30];
+    let distances: [f64; 5] = [0.5, 1.0, 2.0, 3.5, 5.0];
+    let tilts_deg: [f64; 5] = [0.0, 15.0, 30.0, 45.0, 60.0];
+    let mut checked = 0;
+    let mut failures = Vec::new();
+    for (k, &id) in ids.iter().enumerate() {
+        let art = WhycodeArt::new(id, 8, d).expect("valid id");
+        let mut det =
+            WhycodeDetector::new(Kind::WhycodeOrig, &camera, &[spec_for(&art)]).expect("builds");
+        for (i, &dist) in distances.iter().enumerate() {
+            for (j, &tilt_deg) in tilts_deg.iter().enumerate() {
+                let phi = ((k * 37 + i * 71 + j * 113) % 360) as f64;
+                let axis = ((k * 53 + i * 29 + j * 97) % 180) as f64;
+                let off = 0.15 * dist * ((i + j) as f64 * 0.7).sin();
+                let t = Vector3::new(off, -0.5 * off, dist);
+                let truth = pose(
+                    t,
+                    tilt_deg.to_radians(),
+                    axis.to_radians(),
+                    phi.to_radians(),
+                );
+                let minor_px = camera.fx * d / dist * tilt_deg.to_radians().cos();
+                let f = single_marker_view(&camera, &art, &truth, ROUND_TRIP_NOISE, &mut rng);
+                let mut out = Vec::new();
+                det.reset();
+                det.detect(&f, &mut out).expect("right size");
+                if minor_px < MIN_DECODABLE_MINOR_PX {
+                    // Not expected to decode; if anything is reported it must be right.
+                    assert!(out.iter().all(|o| o.id == id));
+                    continue;
+                }
+                checked += 1;
+                let case = format!("id {id} d {dist} tilt {tilt_deg} phi {phi} axis {axis}");
+                let Some(obs) = out.first() else {
+                    failures.push(format!("{case}: not detected"));
+                    continue;
+                };
+                if obs.id != id || out.len() != 1 {
+                    failures.push(format!(
+                        "{case}: ids {:?}",
+                        out.iter().map(|o| o.id).collect::<Vec<_>>()
+                    ));
+                    continue;
+                }
+                let best = obs
+                    .pose_candidates
+                    .iter()
+                    .map(|c| normal_error(&truth.rotation, &c.rotation))
+                    .fold(f64::INFINITY, f64::min);
+                let yaw = yaw_error(&truth.rotation, &obs.pose_candidates[0].rotation);
+                let pos = obs
+                    .pose_candidates
+                    .iter()
+                    .map(|c| (c.translation_m - t).norm())
+                    .fold(f64::INFINITY, f64::min);
+                if (tilt_deg >= NORMAL_CHECK_MIN_TILT_DEG && best > NORMAL_TOL_RAD)
+                    || yaw.abs() > YAW_TOL_RAD
+                    || pos > POSITION_TOL_FRACTION * dist
+                {
+                    failures.push(format!(
+                        "{case}: normal {:.2} deg, yaw {:.2} deg, position {:.4} m",
+                        best.to_degrees(),
+                        yaw.to_degrees(),
+                        pos
+                    ));
+                }
+            }
+        }
+    }
+    assert!(checked >= 80, "only {checked} decodable views");
+    assert!(
+        failures.is_empty(),
+        "{} of {checked} failed:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+/// An upright fronto-parallel marker with α = 0 at 1 m (155 px across) gives R ≈ I to within
+/// the yaw quantisation and the near-fronto-parallel normal's conditioning.
+const IDENTITY_TOL_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+
+#[test]
+fn upright_fronto_parallel_marker_gives_identity() {
+    let camera = CameraModel::spark();
+    let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
+    let mut rng = StdRng::seed_from_u64(1);
+    let truth = pose(Vector3::new(0.0, 0.0, 1.0), 0.0, 0.0, 0.0);
+    let f = single_marker_view(&camera, &art, &truth, 0.0, &mut rng);
+    for kind in [Kind::WhycodeOrig, Kind::WhycodeEllipse] {
+        let mut det = WhycodeDetector::new(kind, &camera, &[spec_for(&art)]).expect("builds");
+        let mut out = Vec::new();
+        det.detect(&f, &mut out).expect("right size");
+        assert_eq!(out.len(), 1, "{kind}");
+        for c in &out[0].pose_candidates {
+            assert!(
+                c.rotation.angle() < IDENTITY_TOL_RAD,
+                "{kind}: {}",
+                c.rotation.angle()
+            );
+        }
+        // The ellipse centre is at the principal point, and the points are the disc's axes.
+        let p = out[0].image_points;
+        assert!((p[0] - nalgebra::Point2::new(camera.cx, camera.cy)).norm() < 0.5);
+        let r_px = camera.fx * art.diameter_m() / 2.0;
+        assert!(((p[1] - p[2]).norm() / 2.0 - r_px).abs() < 1.0);
+        assert!(((p[3] - p[0]).norm() - r_px).abs() < 1.0);
+        assert!((out[0].size_m - art.diameter_m()).abs() < 1e-12);
+        assert!(out[0].quality > 0.7, "{}", out[0].quality);
+    }
+}
+
+/// One seeded view of the ambiguity suite.
+struct View {
+    truth: Isometry3<f64>,
+    seed: u64,
+}
+
+fn random_views(n: usize, seed: u64, dist_range: (f64, f64), tilt_deg: (f64, f64)) -> Vec<View> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    (0..n)
+        .map(|i| {
+            let dist = rng.random_range(dist_range.0..dist_range.1);
+            let tilt = rng.random_range(tilt_deg.0..tilt_deg.1).to_radians();
+            let axis = rng.random_range(0.0..std::f64::consts::PI);
+            let phi = rng.random_range(0.0..2.0 * std::f64::consts::PI);
+            let t = Vector3::new(
+                rng.random_range(-0.25..0.25) * dist,
+                rng.random_range(-0.18..0.18) * dist,
+                dist,
+            );
+            View {
+                truth: pose(t, tilt, axis, phi),
+                seed: seed * 1000 + i as u64,
+            }
+        })
+        .collect()
+}
+
+/// Grey noise of the ambiguity suite's frames, grey levels (a small camera's sensor noise).
+const AMBIGUITY_NOISE: f64 = 4.0;
+/// A chosen orientation this far from the truth, with the other candidate closer, is a wrong
+/// pick (the task's definition).
+const WRONG_PICK_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
+/// Wrong picks per variant over the seeded views: (wrong, detected).
+fn wrong_picks(
+    kind: Kind,
+    views: &[View],
+    frames: &[Frame],
+    specs: &[MarkerSpec],
+) -> (usize, usize) {
+    let camera = CameraModel::spark();
+    let mut det = WhycodeDetector::new(kind, &camera, specs).expect("builds");
+    let (mut wrong, mut detected) = (0, 0);
+    let mut out = Vec::new();
+    for (v, f) in views.iter().zip(frames) {
+        det.reset();
+        out.clear();
+        det.detect(f, &mut out).expect("right size");
+        let obs = if kind == Kind::WhycodeMulti {
+            out.iter().find(|o| o.id == BUNDLE_ID)
+        } else {
+            out.first()
+        };
+        let Some(obs) = obs else { continue };
+        detected += 1;
+        let e = obs
+            .pose_candidates
+            .map(|c| c.rotation.angle_to(&v.truth.rotation));
+        if e[0] > WRONG_PICK_RAD && e[1] < e[0] {
+            wrong += 1;
+        }
+    }
+    (wrong, detected)
+}
+
+/// Views in the single-marker ambiguity suite.
+const SINGLE_VIEWS: usize = 60;
+/// Pinned wrong-pick counts over the suite's views, measured with this code (see the report in
+/// the branch's final message); a change that makes a rule worse fails here.
+const PINNED_WRONG_ORIG: usize = 0;
+const PINNED_WRONG_ELLIPSE: usize = 0;
+/// Most views must be detected: the suite is at 0.7–3 m and 10–60° tilt.
+const MIN_DETECTED_FRACTION: f64 = 0.95;
+
+#[test]
+fn ambiguity_rates_of_the_single_marker_rules() {
+    let camera = CameraModel::spark();
+    let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
+    let views = random_views(SINGLE_VIEWS, 42, (0.7, 3.0), (10.0, 60.0));
+    let frames: Vec<Frame> = views
+        .iter()
+        .map(|v| {
+            let mut rng = StdRng::seed_from_u64(v.seed);
+            single_marker_view(&camera, &art, &v.truth, AMBIGUITY_NOISE, &mut rng)
+        })
+        .collect();
+    let specs = [spec_for(&art)];
+    let orig = wrong_picks(Kind::WhycodeOrig, &views, &frames, &specs);
+    let ellipse = wrong_picks(Kind::WhycodeEllipse, &views, &frames, &specs);
+    eprintln!("ambiguity single: orig {orig:?}, ellipse {ellipse:?} of {SINGLE_VIEWS}");
+    for (name, (wrong, det), pinned) in [
+        ("orig", orig, PINNED_WRONG_ORIG),
+        ("ellipse", ellipse, PINNED_WRONG_ELLIPSE),
+    ] {
+        assert!(
+            det as f64 >= MIN_DETECTED_FRACTION * SINGLE_VIEWS as f64,
+            "{name}: {det}"
+        );
+        assert!(
+            wrong <= pinned,
+            "{name}: {wrong} wrong picks of {det}, pinned {pinned}"
+        );
+    }
+}
