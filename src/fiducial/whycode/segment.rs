@@ -6,7 +6,9 @@
 //! read through a separate mask as white (§4.4). The design decision a reader may question: after
 //! each search only the rectangle the fills touched is cleared (the union of their bounding boxes
 //! plus one pixel), which equals the original's "clear the bbox on a direct hit, else everything"
-//! in effect but never clears untouched memory; the scan itself writes no labels.
+//! in effect but never clears untouched memory; the scan itself writes no labels. A black segment
+//! touching the pixels next to the image border is rejected (ours): a marker cut by the border can
+//! pass the 2 % circularity test with a shifted centre and then misread its ring as another id.
 
 use std::f64::consts::PI;
 
@@ -238,6 +240,15 @@ impl Segmenter {
         *examined += 1;
         let outer = self.fill(grey, claimed, threshold, seed, true);
         if outer.size <= params.min_size_px as u64 {
+            return None;
+        }
+        // A segment that reaches the border pixels' neighbours is cut by the image edge: its
+        // moments are not the disc's, and its ring may be misread (ours; see the module docs).
+        if outer.minx <= 1
+            || outer.miny <= 1
+            || outer.maxx as usize + 2 >= self.width
+            || outer.maxy as usize + 2 >= self.height
+        {
             return None;
         }
         if let Some(tol) = params.roundness_tolerance {

@@ -6,6 +6,7 @@ use rand::{Rng, SeedableRng};
 
 use super::*;
 use crate::camera::CameraModel;
+use crate::fiducial::PoseCandidate;
 use crate::pad::whycode_art::{WhycodeArt, WhycodeBundleLayout};
 use crate::types::{Frame, Timestamp};
 
@@ -339,19 +340,19 @@ fn wrong_picks(
 }
 
 /// Views in the single-marker ambiguity suite.
-const SINGLE_VIEWS: usize = 60;
+const SINGLE_VIEWS: usize = 100;
 /// Pinned wrong-pick counts over the suite's views, measured with this code (see the report in
 /// the branch's final message); a change that makes a rule worse fails here.
 const PINNED_WRONG_ORIG: usize = 0;
-const PINNED_WRONG_ELLIPSE: usize = 0;
-/// Most views must be detected: the suite is at 0.7–3 m and 10–60° tilt.
+const PINNED_WRONG_ELLIPSE: usize = 1;
+/// Most views must be detected: the suite is at 1–6 m (26–155 px across) and 10–60° tilt.
 const MIN_DETECTED_FRACTION: f64 = 0.95;
 
 #[test]
 fn ambiguity_rates_of_the_single_marker_rules() {
     let camera = CameraModel::spark();
     let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
-    let views = random_views(SINGLE_VIEWS, 42, (0.7, 3.0), (10.0, 60.0));
+    let views = random_views(SINGLE_VIEWS, 42, (1.0, 6.0), (10.0, 60.0));
     let frames: Vec<Frame> = views
         .iter()
         .map(|v| {
@@ -375,5 +376,343 @@ fn ambiguity_rates_of_the_single_marker_rules() {
             wrong <= pinned,
             "{name}: {wrong} wrong picks of {det}, pinned {pinned}"
         );
+    }
+}
+
+fn bundle_view(
+    camera: &CameraModel,
+    layout: &WhycodeBundleLayout,
+    cam_from_pad: &Isometry3<f64>,
+    noise_sigma: f64,
+    rng: &mut StdRng,
+) -> Frame {
+    let img = render(
+        camera,
+        cam_from_pad,
+        &|x, y| layout.reflectance(x, y),
+        &|x, y| {
+            layout.members().iter().any(|(a, o)| {
+                let r = a.diameter_m() / 2.0 * 1.05;
+                (x - o.x).powi(2) + (y - o.y).powi(2) < r * r
+            })
+        },
+        noise_sigma,
+        rng,
+    );
+    frame(img, 1)
+}
+
+/// The pad pose from five members at 1.2 m: a few millimetres and about a degree.
+const BUNDLE_POSITION_TOL_M: f64 = 0.01;
+const BUNDLE_ANGLE_TOL_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+
+#[test]
+fn multi_reports_members_repicked_and_the_pad_pose() {
+    let camera = CameraModel::spark();
+    let layout = WhycodeBundleLayout::bundle_for_pad_width(0.36).expect("valid");
+    let specs = layout.markers();
+    let mut det = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
+    let mut rng = StdRng::seed_from_u64(3);
+    let truth = pose(Vector3::new(0.1, 0.05, 1.2), 35f64.to_radians(), 0.4, 1.1);
+    let f = bundle_view(&camera, &layout, &truth, 2.0, &mut rng);
+    let mut out = Vec::new();
+    det.detect(&f, &mut out).expect("right size");
+    let mut ids: Vec<u32> = out.iter().map(|o| o.id).collect();
+    assert_eq!(ids.pop(), Some(BUNDLE_ID), "the pad observation comes last");
+    ids.sort_unstable();
+    assert_eq!(ids, [1, 2, 5, 6, 7]);
+    let pad = out.last().expect("pad observation");
+    assert_eq!(pad.quality, 5.0);
+    let c = &pad.pose_candidates[0];
+    assert!((c.translation_m - truth.translation.vector).norm() < BUNDLE_POSITION_TOL_M);
+    assert!(c.rotation.angle_to(&truth.rotation) < BUNDLE_ANGLE_TOL_RAD);
+    let origin_px = camera.project(&truth.translation.vector).expect("in front");
+    assert!((pad.image_points[0] - origin_px).norm() < 2.0);
+    // W1: every member's first candidate is the one whose normal is closer to the pad's.
+    let pad_normal = c.rotation * Vector3::z();
+    for m in &out[..5] {
+        let [a, b] = m
+            .pose_candidates
+            .map(|p| (p.rotation * Vector3::z()).dot(&pad_normal));
+        assert!(
+            a >= b,
+            "member {} kept the candidate farther from the pad normal",
+            m.id
+        );
+        assert!(m.pose_candidates[0].score <= m.pose_candidates[1].score);
+        let spec = specs.iter().find(|s| s.id == m.id).expect("pad member");
+        assert_eq!(m.size_m, spec.size_m);
+    }
+    // Tracking: the same frame again is found from the last positions.
+    out.clear();
+    det.detect(&f, &mut out).expect("right size");
+    assert_eq!(out.len(), 6);
+}
+
+#[test]
+fn multi_repick_overrides_a_wrong_member_choice() {
+    // Over views where some member's own arclength choice is wrong, the re-pick must fix it in
+    // the published member observation (the original lost it on a copy, W1).
+    let camera = CameraModel::spark();
+    let layout = WhycodeBundleLayout::bundle_for_pad_width(0.36).expect("valid");
+    let specs = layout.markers();
+    let mut multi = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
+    let mut orig = WhycodeDetector::new(Kind::WhycodeOrig, &camera, &specs).expect("builds");
+    let views = random_views(30, 9, (1.0, 2.5), (15.0, 45.0));
+    let (mut fixed, mut members_checked) = (0, 0);
+    let (mut out_m, mut out_o) = (Vec::new(), Vec::new());
+    for v in &views {
+        let mut rng = StdRng::seed_from_u64(v.seed);
+        let f = bundle_view(&camera, &layout, &v.truth, AMBIGUITY_NOISE, &mut rng);
+        multi.reset();
+        orig.reset();
+        out_m.clear();
+        out_o.clear();
+        multi.detect(&f, &mut out_m).expect("right size");
+        orig.detect(&f, &mut out_o).expect("right size");
+        for m in out_m.iter().filter(|o| o.id != BUNDLE_ID) {
+            let Some(o) = out_o.iter().find(|o| o.id == m.id) else {
+                continue;
+            };
+            members_checked += 1;
+            let err = |c: &PoseCandidate| c.rotation.angle_to(&v.truth.rotation);
+            let own_wrong = err(&o.pose_candidates[0]) > err(&o.pose_candidates[1]);
+            let multi_right = err(&m.pose_candidates[0]) <= err(&m.pose_candidates[1]);
+            if own_wrong && multi_right {
+                fixed += 1;
+            }
+        }
+    }
+    eprintln!("multi re-pick fixed {fixed} of {members_checked} member observations");
+    assert!(members_checked >= 100, "{members_checked}");
+    assert!(fixed > 0, "no member's own choice was corrected");
+}
+
+/// Views in the Multi ambiguity suite.
+const MULTI_VIEWS: usize = 40;
+/// Pinned wrong picks of the pad pose over the Multi suite (see the final report).
+const PINNED_WRONG_MULTI: usize = 0;
+
+#[test]
+fn ambiguity_rate_of_the_bundle() {
+    let camera = CameraModel::spark();
+    let layout = WhycodeBundleLayout::bundle_for_pad_width(0.36).expect("valid");
+    let specs = layout.markers();
+    let views = random_views(MULTI_VIEWS, 43, (0.8, 2.5), (10.0, 60.0));
+    let frames: Vec<Frame> = views
+        .iter()
+        .map(|v| {
+            let mut rng = StdRng::seed_from_u64(v.seed);
+            bundle_view(&camera, &layout, &v.truth, AMBIGUITY_NOISE, &mut rng)
+        })
+        .collect();
+    let (wrong, det) = wrong_picks(Kind::WhycodeMulti, &views, &frames, &specs);
+    eprintln!("ambiguity multi: ({wrong}, {det}) of {MULTI_VIEWS}");
+    assert!(
+        det as f64 >= MIN_DETECTED_FRACTION * MULTI_VIEWS as f64,
+        "{det}"
+    );
+    assert!(wrong <= PINNED_WRONG_MULTI, "{wrong} wrong of {det}");
+}
+
+fn all_kinds() -> [Kind; 3] {
+    [Kind::WhycodeOrig, Kind::WhycodeEllipse, Kind::WhycodeMulti]
+}
+
+/// Runs every variant on `f` for a pad of the single marker id 17 (orig, Ellipse) or the bundle
+/// (Multi), checking that the frame is untouched; returns the observations per variant.
+fn detect_all(f: &Frame, single: &WhycodeArt) -> Vec<(Kind, Vec<MarkerObservation>)> {
+    let camera = CameraModel::spark();
+    let bundle = WhycodeBundleLayout::bundle_for_pad_width(0.36)
+        .expect("valid")
+        .markers();
+    let before = f.image.as_raw().clone();
+    let mut res = Vec::new();
+    for kind in all_kinds() {
+        let specs = if kind == Kind::WhycodeMulti {
+            bundle.clone()
+        } else {
+            vec![spec_for(single)]
+        };
+        let mut det = WhycodeDetector::new(kind, &camera, &specs).expect("builds");
+        let mut out = Vec::new();
+        // Twice: a full search, then tracking (or a search again).
+        det.detect(f, &mut out).expect("right size");
+        det.detect(f, &mut out).expect("right size");
+        assert_eq!(f.image.as_raw(), &before, "{kind} wrote into the frame");
+        res.push((kind, out));
+    }
+    res
+}
+
+#[test]
+fn negative_cases_give_no_false_detection() {
+    let camera = CameraModel::spark();
+    let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
+    let mut rng = StdRng::seed_from_u64(11);
+    // Blank paper with noise.
+    let mut blank = image::GrayImage::from_pixel(camera.width, camera.height, image::Luma([200]));
+    for p in blank.pixels_mut() {
+        p.0[0] = 200u8.saturating_add(rng.random_range(0..20));
+    }
+    // A plain black disc on paper.
+    let disc = {
+        let truth = pose(Vector3::new(0.0, 0.0, 1.5), 0.3, 0.5, 0.0);
+        let r = art.diameter_m() / 2.0;
+        frame(
+            render(
+                &camera,
+                &truth,
+                &|x, y| if x * x + y * y < r * r { 0.06 } else { 0.92 },
+                &|x, y| x * x + y * y < 1.1 * r * r,
+                2.0,
+                &mut rng,
+            ),
+            1,
+        )
+    };
+    for (name, f) in [("blank", frame(blank, 1)), ("black disc", disc)] {
+        for (kind, out) in detect_all(&f, &art) {
+            assert!(out.is_empty(), "{name}, {kind}: {out:?}");
+        }
+    }
+    // A marker of another id (in neither pad): not reported.
+    let foreign = WhycodeArt::new(12, 8, pad_diameter_m()).expect("valid id");
+    let truth = pose(Vector3::new(0.1, 0.0, 1.5), 0.4, 0.2, 0.3);
+    let f = single_marker_view(&camera, &foreign, &truth, 2.0, &mut rng);
+    for (kind, out) in detect_all(&f, &art) {
+        assert!(out.is_empty(), "foreign, {kind}: {out:?}");
+    }
+}
+
+#[test]
+fn occluded_and_border_cut_markers_do_not_panic_or_lie() {
+    let camera = CameraModel::spark();
+    let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
+    let mut rng = StdRng::seed_from_u64(12);
+    let truth = pose(Vector3::new(0.0, 0.0, 1.2), 0.5, 1.0, 0.7);
+    let mut occluded = single_marker_view(&camera, &art, &truth, 2.0, &mut rng);
+    // A dark bar over a third of the marker.
+    let c = camera.project(&truth.translation.vector).expect("in front");
+    for y in 0..camera.height {
+        for x in (c.x as u32).saturating_sub(20)..(c.x as u32 + 60).min(camera.width) {
+            occluded.image.put_pixel(x, y, image::Luma([30]));
+        }
+    }
+    let mut cases = vec![("occluded", occluded, truth)];
+    // Markers cut by each border, by a little and by half.
+    let half_w = (camera.width as f64 / 2.0) / camera.fx * 1.2;
+    let half_h = (camera.height as f64 / 2.0) / camera.fy * 1.2;
+    for &(sx, sy) in &[(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 1.0)] {
+        for &inset in &[0.0, 0.08] {
+            let t = Vector3::new(sx * (half_w - inset), sy * (half_h - inset), 1.2);
+            let truth = pose(t, 0.4, 0.3, 0.2);
+            let f = single_marker_view(&camera, &art, &truth, 2.0, &mut rng);
+            cases.push(("border", f, truth));
+        }
+    }
+    let mut reported = 0;
+    for (name, f, truth) in &cases {
+        for (kind, out) in detect_all(f, &art) {
+            for o in &out {
+                if kind == Kind::WhycodeMulti {
+                    // The bundle's members are other ids: nothing of id 17 is on that pad.
+                    panic!("{name}, {kind}: {o:?}");
+                }
+                assert_eq!(o.id, 17, "{name}, {kind}");
+                let err = (o.pose_candidates[0].translation_m - truth.translation.vector).norm();
+                assert!(err < PARTIAL_POSITION_TOL_M, "{name}, {kind}: {err} m off");
+                reported += 1;
+            }
+        }
+    }
+    eprintln!(
+        "partial markers: {reported} observations reported over {} cases",
+        cases.len()
+    );
+}
+
+/// A partly visible marker that still passes every test must be where the marker is: the
+/// circularity test (2 %) bounds how far a cut disc's moments can move.
+const PARTIAL_POSITION_TOL_M: f64 = 0.05;
+
+#[test]
+fn wrong_frame_size_and_bad_pads_are_errors() {
+    let camera = CameraModel::spark();
+    let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
+    let mut det = WhycodeDetector::new(Kind::WhycodeOrig, &camera, &[spec_for(&art)]).expect("ok");
+    let small = frame(image::GrayImage::new(640, 480), 9);
+    let mut out = Vec::new();
+    let e = det.detect(&small, &mut out).expect_err("wrong size");
+    assert!(
+        matches!(
+            e,
+            DetectError::FrameSize {
+                seq: 9,
+                got_w: 640,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let spec = |id, size_m| MarkerSpec {
+        id,
+        size_m,
+        offset_m: Vector2::zeros(),
+    };
+    let bad: [(Kind, Vec<MarkerSpec>); 6] = [
+        (Kind::WhycodeOrig, vec![]),
+        (Kind::WhycodeOrig, vec![spec(31, 0.1)]),
+        (Kind::WhycodeOrig, vec![spec(0, 0.1)]),
+        (Kind::WhycodeOrig, vec![spec(3, 0.1), spec(3, 0.1)]),
+        (Kind::WhycodeEllipse, vec![spec(3, -0.1)]),
+        (Kind::WhycodeMulti, vec![spec(1, 0.1), spec(2, 0.1)]),
+    ];
+    for (kind, specs) in bad {
+        assert!(
+            WhycodeDetector::new(kind, &camera, &specs).is_err(),
+            "{kind} {specs:?}"
+        );
+    }
+    let cfg = WhycodeConfig {
+        id_samples: 360,
+        ..WhycodeConfig::default()
+    };
+    let e = WhycodeDetector::with_config(Kind::WhycodeOrig, &camera, &[spec(1, 0.1)], cfg);
+    assert!(e.is_err());
+    assert!(WhycodeDetector::new(Kind::AprilTag48h12, &camera, &[spec(1, 0.1)]).is_err());
+    // The registry builds all three.
+    for kind in all_kinds() {
+        let specs = WhycodeBundleLayout::bundle_for_pad_width(0.36)
+            .expect("valid")
+            .markers();
+        let d = crate::fiducial::build(kind, &camera, &specs).expect("builds");
+        assert_eq!(d.kind(), kind);
+    }
+}
+
+#[test]
+fn tracking_follows_a_moving_marker() {
+    let camera = CameraModel::spark();
+    let art = WhycodeArt::new(30, 8, pad_diameter_m()).expect("valid id");
+    let mut det =
+        WhycodeDetector::new(Kind::WhycodeEllipse, &camera, &[spec_for(&art)]).expect("ok");
+    let mut rng = StdRng::seed_from_u64(5);
+    let mut out = Vec::new();
+    for step in 0..8 {
+        let s = step as f64;
+        let truth = pose(
+            Vector3::new(-0.2 + 0.05 * s, 0.1 - 0.02 * s, 1.5),
+            0.5,
+            0.8,
+            0.1 * s,
+        );
+        let f = single_marker_view(&camera, &art, &truth, 2.0, &mut rng);
+        out.clear();
+        det.detect(&f, &mut out).expect("right size");
+        assert_eq!(out.len(), 1, "step {step}");
+        let err = (out[0].pose_candidates[0].translation_m - truth.translation.vector).norm();
+        assert!(err < POSITION_TOL_FRACTION * 1.5, "step {step}: {err}");
+        assert!(det.slots[0].valid, "tracked after step {step}");
     }
 }
