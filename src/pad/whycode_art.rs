@@ -13,19 +13,25 @@
 //! that gives D ≈ 0.10 m, the diameter of the author's launch files.
 //!
 //! Marker frame: origin at the centre, x right of the print, y down the print, metres.
+//!
+//! On a [`super::Pad`]: WhyCode orig and Ellipse draw one marker of `member_ids[0]` at
+//! [`WhycodeArt::single_for_pad_width`]'s size; an id of 0 (the `PadConfig` default, AprilTag's
+//! first id; WhyCode ids start at 1) selects [`DEFAULT_SINGLE_ID`]. WhyCode Multi draws
+//! [`WhycodeBundleLayout::bundle_for_pad_width`] and ignores `member_ids`.
 
 use std::f64::consts::PI;
 
 use nalgebra::Vector2;
 use thiserror::Error;
 
+use super::{Artwork, PadConfig, PadError, Shape};
 use crate::fiducial::whycode::necklace::{Necklace, NecklaceError};
-use crate::fiducial::MarkerSpec;
+use crate::fiducial::{Kind, MarkerSpec};
 
-/// Reflectance of the black ink (toner on paper is not perfectly black).
-pub const BLACK_REFLECTANCE: f32 = 0.06;
-/// Reflectance of the white paper.
-pub const WHITE_REFLECTANCE: f32 = 0.92;
+/// Reflectance of the black ink (the pad's ink, 0.06).
+pub const BLACK_REFLECTANCE: f32 = super::INK_REFLECTANCE;
+/// Reflectance of the white paper (the pad's paper, 0.92).
+pub const WHITE_REFLECTANCE: f32 = super::PAPER_REFLECTANCE;
 /// Outer radius in drawing units (§2: the canvas is 1800 × 1800 units, R = 700).
 const R_UNITS: f64 = 700.0;
 /// White annulus outer radius = the teeth's outer reach inside the ring, units.
@@ -272,6 +278,118 @@ impl WhycodeBundleLayout {
     }
 }
 
+/// Vertices of a full circle in the vector output.
+const CIRCLE_VERTICES: usize = 256;
+/// Vertices along one tooth's arc in the vector output.
+const TOOTH_ARC_VERTICES: usize = 16;
+
+impl WhycodeArt {
+    /// Appends the ink regions of the marker centred at `offset_m`, pad frame, metres: the outer
+    /// ring (an even-odd pair of circles) and one annular sector per tooth.
+    pub fn dark_shapes(&self, offset_m: Vector2<f64>, out: &mut Vec<Shape>) {
+        let s = self.scale_m;
+        let at = |r_units: f64, theta: f64| {
+            // Page angle counter-clockwise from +x, y down.
+            [
+                offset_m.x + r_units * s * theta.cos(),
+                offset_m.y - r_units * s * theta.sin(),
+            ]
+        };
+        let circle = |r_units: f64| -> Vec<[f64; 2]> {
+            (0..CIRCLE_VERTICES)
+                .map(|k| at(r_units, 2.0 * PI * k as f64 / CIRCLE_VERTICES as f64))
+                .collect()
+        };
+        out.push(Shape::Polygon {
+            rings: vec![circle(R_UNITS), circle(INNER_DISC_UNITS)],
+        });
+        let half_cell = PI / self.bits as f64;
+        for i in 0..self.bits {
+            let bit = (self.code >> (self.bits - 1 - i)) & 1;
+            let start = half_cell * (2 * i + bit) as f64;
+            let arc = |r_units: f64, reverse: bool| {
+                (0..=TOOTH_ARC_VERTICES).map(move |k| {
+                    let k = if reverse { TOOTH_ARC_VERTICES - k } else { k };
+                    (
+                        r_units,
+                        start + half_cell * k as f64 / TOOTH_ARC_VERTICES as f64,
+                    )
+                })
+            };
+            let ring: Vec<[f64; 2]> = arc(INNER_DISC_UNITS, false)
+                .chain(arc(CENTRE_DISC_UNITS, true))
+                .map(|(r, t)| at(r, t))
+                .collect();
+            out.push(Shape::Polygon { rings: vec![ring] });
+        }
+    }
+}
+
+/// The WhyCode systems' pad artwork (see the module docs for the configuration).
+#[derive(Debug)]
+pub(super) struct WhycodeArtwork {
+    single: Option<WhycodeArt>,
+    bundle: Option<WhycodeBundleLayout>,
+    markers: Vec<MarkerSpec>,
+}
+
+impl WhycodeArtwork {
+    /// The artwork of `kind` for `config`.
+    pub(super) fn new(kind: Kind, config: &PadConfig) -> Result<Self, PadError> {
+        let to_pad = |e: WhycodeArtError, id: u32| match e {
+            WhycodeArtError::Size { value_m, .. } => PadError::Width { width_m: value_m },
+            WhycodeArtError::Code(_) => PadError::UnknownId {
+                kind,
+                id,
+                count: Necklace::new(DEFAULT_BITS, 1).map_or(0, |t| t.count() as usize + 1),
+            },
+        };
+        if kind == Kind::WhycodeMulti {
+            let layout = WhycodeBundleLayout::bundle_for_pad_width(config.width_m)
+                .map_err(|e| to_pad(e, 0))?;
+            return Ok(WhycodeArtwork {
+                markers: layout.markers(),
+                single: None,
+                bundle: Some(layout),
+            });
+        }
+        let id = match config.member_ids.first().copied() {
+            None | Some(0) => DEFAULT_SINGLE_ID,
+            Some(id) => id,
+        };
+        let art = WhycodeArt::for_pad_width(id, DEFAULT_BITS, config.width_m)
+            .map_err(|e| to_pad(e, id))?;
+        Ok(WhycodeArtwork {
+            markers: vec![art.spec(Vector2::zeros())],
+            single: Some(art),
+            bundle: None,
+        })
+    }
+}
+
+impl Artwork for WhycodeArtwork {
+    fn reflectance(&self, x_m: f64, y_m: f64) -> f32 {
+        match (&self.single, &self.bundle) {
+            (Some(a), _) => a.reflectance(x_m, y_m),
+            (None, Some(b)) => b.reflectance(x_m, y_m),
+            (None, None) => WHITE_REFLECTANCE,
+        }
+    }
+    fn markers(&self) -> &[MarkerSpec] {
+        &self.markers
+    }
+    fn dark_shapes(&self, out: &mut Vec<Shape>) {
+        if let Some(a) = &self.single {
+            a.dark_shapes(Vector2::zeros(), out);
+        }
+        if let Some(b) = &self.bundle {
+            for (a, o) in b.members() {
+                a.dark_shapes(*o, out);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -365,6 +483,51 @@ mod tests {
             );
             let edge = a.offset_m.x + 0.45 * a.size_m;
             assert_eq!(bundle.reflectance(edge, a.offset_m.y), BLACK_REFLECTANCE);
+        }
+    }
+
+    #[test]
+    fn pads_of_the_three_systems() {
+        for kind in [Kind::WhycodeOrig, Kind::WhycodeEllipse, Kind::WhycodeMulti] {
+            let pad = super::super::Pad::new(kind, &PadConfig::default()).expect("default pad");
+            let n = pad.markers().len();
+            assert_eq!(n, if kind == Kind::WhycodeMulti { 5 } else { 1 }, "{kind}");
+            for m in pad.markers() {
+                let r = m.size_m / 2.0;
+                assert!(m.offset_m.x.abs() + r <= 0.18 && m.offset_m.y.abs() + r <= 0.18);
+                assert_eq!(
+                    pad.reflectance(m.offset_m.x + 0.9 * r, m.offset_m.y),
+                    Some(BLACK_REFLECTANCE)
+                );
+            }
+            assert!(!pad.dark_shapes().is_empty());
+        }
+        let cfg = PadConfig {
+            member_ids: vec![31],
+            ..PadConfig::default()
+        };
+        assert!(matches!(
+            super::super::Pad::new(Kind::WhycodeOrig, &cfg),
+            Err(PadError::UnknownId { id: 31, .. })
+        ));
+    }
+
+    #[test]
+    fn vector_teeth_agree_with_the_reflectance() {
+        let art = WhycodeArt::new(17, 8, 0.2).expect("valid");
+        let mut shapes = Vec::new();
+        art.dark_shapes(Vector2::zeros(), &mut shapes);
+        assert_eq!(shapes.len(), 1 + 8);
+        for shape in &shapes[1..] {
+            let Shape::Polygon { rings } = shape else {
+                panic!("teeth are polygons")
+            };
+            // The tooth's mid point (mean of its vertices lies inside the annular sector).
+            let n = rings[0].len() as f64;
+            let (x, y) = rings[0]
+                .iter()
+                .fold((0.0, 0.0), |(a, b), p| (a + p[0] / n, b + p[1] / n));
+            assert!(art.is_black(x, y), "tooth centre {x},{y} is not ink");
         }
     }
 

@@ -8,73 +8,48 @@ use super::*;
 use crate::camera::CameraModel;
 use crate::fiducial::PoseCandidate;
 use crate::pad::whycode_art::{WhycodeArt, WhycodeBundleLayout};
+use crate::pad::{Pad, PadConfig, PadPlacement};
+use crate::sim::render::{RenderOptions, Renderer};
 use crate::types::{Frame, Timestamp};
 
-/// Grey level of reflectance 1 in the test renders.
-const GAIN: f64 = 255.0;
-/// Supersampling per axis near the markers (anti-aliasing).
-const AA: usize = 4;
+/// Samples per pixel along each axis in the test renders (anti-aliasing).
+const SUPERSAMPLE: u32 = 3;
 
-/// A tiny per-pixel perspective render of a planar drawing at `cam_from_pad` (test helper until
-/// the simulator's renderer lands): rays through each pixel hit the pad plane, the drawing gives
-/// the reflectance; pixels near a marker are supersampled.
-fn render(
-    camera: &CameraModel,
-    cam_from_pad: &Isometry3<f64>,
-    reflectance: &dyn Fn(f64, f64) -> f32,
-    near_marker: &dyn Fn(f64, f64) -> bool,
-    noise_sigma: f64,
-    rng: &mut StdRng,
-) -> image::GrayImage {
-    let (w, h) = (camera.width, camera.height);
-    let n = cam_from_pad.rotation * Vector3::z();
-    let t = cam_from_pad.translation.vector;
-    let inv = cam_from_pad.inverse();
-    let hit = |px: f64, py: f64| -> Option<(f64, f64)> {
-        let q = camera.normalise(&nalgebra::Point2::new(px, py));
-        let d = Vector3::new(q.x, q.y, 1.0);
-        let denom = n.dot(&d);
-        if denom.abs() < 1e-12 {
-            return None;
-        }
-        let lambda = n.dot(&t) / denom;
-        if lambda <= 0.0 {
-            return None;
-        }
-        let p = inv * nalgebra::Point3::from(d * lambda);
-        Some((p.x, p.y))
+/// The simulator's renderer for the Spark camera with `noise_sd` grey levels of sensor noise.
+fn renderer(noise_sd: f32) -> Renderer {
+    let options = RenderOptions {
+        supersample: SUPERSAMPLE,
+        noise_sd,
+        ..RenderOptions::default()
     };
-    let mut img = image::GrayImage::new(w, h);
-    for y in 0..h {
-        for x in 0..w {
-            let (fx, fy) = (x as f64, y as f64);
-            let value = match hit(fx, fy) {
-                None => 0.5,
-                Some((mx, my)) if !near_marker(mx, my) => reflectance(mx, my) as f64,
-                Some(_) => {
-                    let mut sum = 0.0;
-                    for i in 0..AA {
-                        for j in 0..AA {
-                            let sx = fx - 0.5 + (i as f64 + 0.5) / AA as f64;
-                            let sy = fy - 0.5 + (j as f64 + 0.5) / AA as f64;
-                            sum += hit(sx, sy).map_or(0.5, |(a, b)| reflectance(a, b) as f64);
-                        }
-                    }
-                    sum / (AA * AA) as f64
-                }
-            };
-            let noise = if noise_sigma > 0.0 {
-                // Box–Muller.
-                let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random());
-                noise_sigma * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-            } else {
-                0.0
-            };
-            let g = (value * GAIN + noise).round().clamp(0.0, 255.0);
-            img.put_pixel(x, y, image::Luma([g as u8]));
-        }
-    }
-    img
+    Renderer::new(CameraModel::spark(), options, 17)
+}
+
+/// Renders `pad` lying on the ground as seen by a camera at `cam_from_pad`.
+fn view(
+    renderer: &mut Renderer,
+    pad: &Pad,
+    cam_from_pad: &Isometry3<f64>,
+    rng: &mut StdRng,
+) -> Frame {
+    let placement = PadPlacement::default();
+    let world_from_cam = placement.world_from_pad() * cam_from_pad.inverse();
+    let mut img = image::GrayImage::new(1, 1);
+    renderer.render(&world_from_cam, pad, &placement, rng, &mut img);
+    frame(img, 1)
+}
+
+/// The single-marker pad of `id` at the default width.
+fn single_pad(kind: Kind, id: u32) -> Pad {
+    let config = PadConfig {
+        member_ids: vec![id],
+        ..PadConfig::default()
+    };
+    Pad::new(kind, &config).expect("valid pad")
+}
+
+fn bundle_pad() -> Pad {
+    Pad::new(Kind::WhycodeMulti, &PadConfig::default()).expect("valid pad")
 }
 
 fn frame(img: image::GrayImage, seq: u64) -> Frame {
@@ -93,25 +68,6 @@ fn pose(t: Vector3<f64>, tilt_rad: f64, tilt_axis_rad: f64, phi_rad: f64) -> Iso
     let r = UnitQuaternion::from_axis_angle(&axis, tilt_rad)
         * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -phi_rad);
     Isometry3::from_parts(Translation3::from(t), r)
-}
-
-fn single_marker_view(
-    camera: &CameraModel,
-    art: &WhycodeArt,
-    cam_from_marker: &Isometry3<f64>,
-    noise_sigma: f64,
-    rng: &mut StdRng,
-) -> Frame {
-    let r = art.diameter_m() / 2.0 * 1.05;
-    let img = render(
-        camera,
-        cam_from_marker,
-        &|x, y| art.reflectance(x, y),
-        &|x, y| x * x + y * y < r * r,
-        noise_sigma,
-        rng,
-    );
-    frame(img, 1)
 }
 
 /// In-plane angle of `est` relative to `truth` about the true normal, radians.
@@ -155,13 +111,14 @@ const POSITION_TOL_FRACTION: f64 = 0.02;
 /// decode.
 const MIN_DECODABLE_MINOR_PX: f64 = 24.0;
 /// Grey noise of the render-round-trip frames, grey levels (a clean sensor).
-const ROUND_TRIP_NOISE: f64 = 2.0;
+const ROUND_TRIP_NOISE: f32 = 2.0;
 
 #[test]
 fn render_round_trips_decode_id_yaw_and_pose() {
     let camera = CameraModel::spark();
     let d = pad_diameter_m();
     let mut rng = StdRng::seed_from_u64(7);
+    let mut ren = renderer(ROUND_TRIP_NOISE);
     let ids = [1u32, 5, 17, 30];
     let distances: [f64; 5] = [0.5, 1.0, 2.0, 3.5, 5.0];
     let tilts_deg: [f64; 5] = [0.0, 15.0, 30.0, 45.0, 60.0];
@@ -169,6 +126,7 @@ fn render_round_trips_decode_id_yaw_and_pose() {
     let mut failures = Vec::new();
     for (k, &id) in ids.iter().enumerate() {
         let art = WhycodeArt::new(id, 8, d).expect("valid id");
+        let pad = single_pad(Kind::WhycodeOrig, id);
         let mut det =
             WhycodeDetector::new(Kind::WhycodeOrig, &camera, &[spec_for(&art)]).expect("builds");
         for (i, &dist) in distances.iter().enumerate() {
@@ -184,7 +142,7 @@ fn render_round_trips_decode_id_yaw_and_pose() {
                     phi.to_radians(),
                 );
                 let minor_px = camera.fx * d / dist * tilt_deg.to_radians().cos();
-                let f = single_marker_view(&camera, &art, &truth, ROUND_TRIP_NOISE, &mut rng);
+                let f = view(&mut ren, &pad, &truth, &mut rng);
                 let mut out = Vec::new();
                 det.reset();
                 det.detect(&f, &mut out).expect("right size");
@@ -250,7 +208,12 @@ fn upright_fronto_parallel_marker_gives_identity() {
     let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
     let mut rng = StdRng::seed_from_u64(1);
     let truth = pose(Vector3::new(0.0, 0.0, 1.0), 0.0, 0.0, 0.0);
-    let f = single_marker_view(&camera, &art, &truth, 0.0, &mut rng);
+    let f = view(
+        &mut renderer(0.0),
+        &single_pad(Kind::WhycodeOrig, 17),
+        &truth,
+        &mut rng,
+    );
     for kind in [Kind::WhycodeOrig, Kind::WhycodeEllipse] {
         let mut det = WhycodeDetector::new(kind, &camera, &[spec_for(&art)]).expect("builds");
         let mut out = Vec::new();
@@ -302,7 +265,7 @@ fn random_views(n: usize, seed: u64, dist_range: (f64, f64), tilt_deg: (f64, f64
 }
 
 /// Grey noise of the ambiguity suite's frames, grey levels (a small camera's sensor noise).
-const AMBIGUITY_NOISE: f64 = 4.0;
+const AMBIGUITY_NOISE: f32 = 4.0;
 /// A chosen orientation this far from the truth, with the other candidate closer, is a wrong
 /// pick (the task's definition).
 const WRONG_PICK_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
@@ -350,15 +313,12 @@ const MIN_DETECTED_FRACTION: f64 = 0.95;
 
 #[test]
 fn ambiguity_rates_of_the_single_marker_rules() {
-    let camera = CameraModel::spark();
     let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
     let views = random_views(SINGLE_VIEWS, 42, (1.0, 6.0), (10.0, 60.0));
+    let (mut ren, pad) = (renderer(AMBIGUITY_NOISE), single_pad(Kind::WhycodeOrig, 17));
     let frames: Vec<Frame> = views
         .iter()
-        .map(|v| {
-            let mut rng = StdRng::seed_from_u64(v.seed);
-            single_marker_view(&camera, &art, &v.truth, AMBIGUITY_NOISE, &mut rng)
-        })
+        .map(|v| view(&mut ren, &pad, &v.truth, &mut StdRng::seed_from_u64(v.seed)))
         .collect();
     let specs = [spec_for(&art)];
     let orig = wrong_picks(Kind::WhycodeOrig, &views, &frames, &specs);
@@ -379,29 +339,6 @@ fn ambiguity_rates_of_the_single_marker_rules() {
     }
 }
 
-fn bundle_view(
-    camera: &CameraModel,
-    layout: &WhycodeBundleLayout,
-    cam_from_pad: &Isometry3<f64>,
-    noise_sigma: f64,
-    rng: &mut StdRng,
-) -> Frame {
-    let img = render(
-        camera,
-        cam_from_pad,
-        &|x, y| layout.reflectance(x, y),
-        &|x, y| {
-            layout.members().iter().any(|(a, o)| {
-                let r = a.diameter_m() / 2.0 * 1.05;
-                (x - o.x).powi(2) + (y - o.y).powi(2) < r * r
-            })
-        },
-        noise_sigma,
-        rng,
-    );
-    frame(img, 1)
-}
-
 /// The pad pose from five members at 1.2 m: a few millimetres and about a degree.
 const BUNDLE_POSITION_TOL_M: f64 = 0.01;
 const BUNDLE_ANGLE_TOL_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
@@ -414,7 +351,7 @@ fn multi_reports_members_repicked_and_the_pad_pose() {
     let mut det = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
     let mut rng = StdRng::seed_from_u64(3);
     let truth = pose(Vector3::new(0.1, 0.05, 1.2), 35f64.to_radians(), 0.4, 1.1);
-    let f = bundle_view(&camera, &layout, &truth, 2.0, &mut rng);
+    let f = view(&mut renderer(2.0), &bundle_pad(), &truth, &mut rng);
     let mut out = Vec::new();
     det.detect(&f, &mut out).expect("right size");
     let mut ids: Vec<u32> = out.iter().map(|o| o.id).collect();
@@ -459,11 +396,12 @@ fn multi_repick_overrides_a_wrong_member_choice() {
     let mut multi = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
     let mut orig = WhycodeDetector::new(Kind::WhycodeOrig, &camera, &specs).expect("builds");
     let views = random_views(30, 9, (1.0, 2.5), (15.0, 45.0));
+    let (mut ren, pad) = (renderer(AMBIGUITY_NOISE), bundle_pad());
     let (mut fixed, mut members_checked) = (0, 0);
     let (mut out_m, mut out_o) = (Vec::new(), Vec::new());
     for v in &views {
         let mut rng = StdRng::seed_from_u64(v.seed);
-        let f = bundle_view(&camera, &layout, &v.truth, AMBIGUITY_NOISE, &mut rng);
+        let f = view(&mut ren, &pad, &v.truth, &mut rng);
         multi.reset();
         orig.reset();
         out_m.clear();
@@ -495,16 +433,13 @@ const PINNED_WRONG_MULTI: usize = 0;
 
 #[test]
 fn ambiguity_rate_of_the_bundle() {
-    let camera = CameraModel::spark();
     let layout = WhycodeBundleLayout::bundle_for_pad_width(0.36).expect("valid");
     let specs = layout.markers();
     let views = random_views(MULTI_VIEWS, 43, (0.8, 2.5), (10.0, 60.0));
+    let (mut ren, pad) = (renderer(AMBIGUITY_NOISE), bundle_pad());
     let frames: Vec<Frame> = views
         .iter()
-        .map(|v| {
-            let mut rng = StdRng::seed_from_u64(v.seed);
-            bundle_view(&camera, &layout, &v.truth, AMBIGUITY_NOISE, &mut rng)
-        })
+        .map(|v| view(&mut ren, &pad, &v.truth, &mut StdRng::seed_from_u64(v.seed)))
         .collect();
     let (wrong, det) = wrong_picks(Kind::WhycodeMulti, &views, &frames, &specs);
     eprintln!("ambiguity multi: ({wrong}, {det}) of {MULTI_VIEWS}");
@@ -555,31 +490,27 @@ fn negative_cases_give_no_false_detection() {
     for p in blank.pixels_mut() {
         p.0[0] = 200u8.saturating_add(rng.random_range(0..20));
     }
-    // A plain black disc on paper.
-    let disc = {
-        let truth = pose(Vector3::new(0.0, 0.0, 1.5), 0.3, 0.5, 0.0);
-        let r = art.diameter_m() / 2.0;
-        frame(
-            render(
-                &camera,
-                &truth,
-                &|x, y| if x * x + y * y < r * r { 0.06 } else { 0.92 },
-                &|x, y| x * x + y * y < 1.1 * r * r,
-                2.0,
-                &mut rng,
-            ),
-            1,
-        )
-    };
+    // A plain black disc on paper, drawn in the image with a one-pixel soft edge.
+    let mut disc = image::GrayImage::from_pixel(camera.width, camera.height, image::Luma([215]));
+    for (x, y, p) in disc.enumerate_pixels_mut() {
+        let r = ((x as f64 - 400.0).powi(2) + (y as f64 - 300.0).powi(2)).sqrt();
+        let ink = (80.0 - r + 0.5).clamp(0.0, 1.0);
+        p.0[0] = (215.0 - ink * 200.0 + rng.random_range(-3.0..3.0)) as u8;
+    }
+    let disc = frame(disc, 1);
     for (name, f) in [("blank", frame(blank, 1)), ("black disc", disc)] {
         for (kind, out) in detect_all(&f, &art) {
             assert!(out.is_empty(), "{name}, {kind}: {out:?}");
         }
     }
     // A marker of another id (in neither pad): not reported.
-    let foreign = WhycodeArt::new(12, 8, pad_diameter_m()).expect("valid id");
     let truth = pose(Vector3::new(0.1, 0.0, 1.5), 0.4, 0.2, 0.3);
-    let f = single_marker_view(&camera, &foreign, &truth, 2.0, &mut rng);
+    let f = view(
+        &mut renderer(2.0),
+        &single_pad(Kind::WhycodeOrig, 12),
+        &truth,
+        &mut rng,
+    );
     for (kind, out) in detect_all(&f, &art) {
         assert!(out.is_empty(), "foreign, {kind}: {out:?}");
     }
@@ -591,7 +522,8 @@ fn occluded_and_border_cut_markers_do_not_panic_or_lie() {
     let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
     let mut rng = StdRng::seed_from_u64(12);
     let truth = pose(Vector3::new(0.0, 0.0, 1.2), 0.5, 1.0, 0.7);
-    let mut occluded = single_marker_view(&camera, &art, &truth, 2.0, &mut rng);
+    let (mut ren, pad) = (renderer(2.0), single_pad(Kind::WhycodeOrig, 17));
+    let mut occluded = view(&mut ren, &pad, &truth, &mut rng);
     // A dark bar over a third of the marker.
     let c = camera.project(&truth.translation.vector).expect("in front");
     for y in 0..camera.height {
@@ -607,7 +539,7 @@ fn occluded_and_border_cut_markers_do_not_panic_or_lie() {
         for &inset in &[0.0, 0.08] {
             let t = Vector3::new(sx * (half_w - inset), sy * (half_h - inset), 1.2);
             let truth = pose(t, 0.4, 0.3, 0.2);
-            let f = single_marker_view(&camera, &art, &truth, 2.0, &mut rng);
+            let f = view(&mut ren, &pad, &truth, &mut rng);
             cases.push(("border", f, truth));
         }
     }
@@ -698,6 +630,7 @@ fn tracking_follows_a_moving_marker() {
     let mut det =
         WhycodeDetector::new(Kind::WhycodeEllipse, &camera, &[spec_for(&art)]).expect("ok");
     let mut rng = StdRng::seed_from_u64(5);
+    let (mut ren, pad) = (renderer(2.0), single_pad(Kind::WhycodeEllipse, 30));
     let mut out = Vec::new();
     for step in 0..8 {
         let s = step as f64;
@@ -707,7 +640,7 @@ fn tracking_follows_a_moving_marker() {
             0.8,
             0.1 * s,
         );
-        let f = single_marker_view(&camera, &art, &truth, 2.0, &mut rng);
+        let f = view(&mut ren, &pad, &truth, &mut rng);
         out.clear();
         det.detect(&f, &mut out).expect("right size");
         assert_eq!(out.len(), 1, "step {step}");
