@@ -319,7 +319,7 @@ pub fn plane_normal(members: &[BundleMember]) -> Option<Vector3<f64>> {
     // Singular values of the centred matrix are the square roots of the scatter's eigenvalues.
     let s_max = eig.eigenvalues[order[0]].max(0.0).sqrt();
     let s_mid = eig.eigenvalues[order[1]].max(0.0).sqrt();
-    if !(s_max > 0.0) || s_mid <= COLLINEAR_RATIO * s_max {
+    if s_max.is_nan() || s_max <= 0.0 || s_mid <= COLLINEAR_RATIO * s_max {
         return None;
     }
     let mut n: Vector3<f64> = eig.eigenvectors.column(order[2]).into_owned();

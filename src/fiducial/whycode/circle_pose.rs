@@ -93,7 +93,7 @@ pub fn circle_poses(e: &NormEllipse, diameter_m: f64) -> Option<[CirclePose; 2]>
             t = -t;
         }
         let norm = n.norm();
-        if !(norm > 0.0) {
+        if norm.is_nan() || norm <= 0.0 {
             return None;
         }
         out[slot] = CirclePose {

@@ -203,7 +203,7 @@ impl WhycodeDetector {
         let necklace = Necklace::new(config.id_bits, config.hamming)
             .map_err(|e| config_error(kind, e.to_string()))?;
         let cells = 2 * config.id_bits as usize;
-        if config.id_samples == 0 || config.id_samples % cells != 0 {
+        if config.id_samples == 0 || !config.id_samples.is_multiple_of(cells) {
             return Err(config_error(
                 kind,
                 format!(

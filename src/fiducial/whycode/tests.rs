@@ -304,10 +304,13 @@ fn wrong_picks(
 
 /// Views in the single-marker ambiguity suite.
 const SINGLE_VIEWS: usize = 100;
-/// Pinned wrong-pick counts over the suite's views, measured with this code (see the report in
-/// the branch's final message); a change that makes a rule worse fails here.
-const PINNED_WRONG_ORIG: usize = 0;
-const PINNED_WRONG_ELLIPSE: usize = 1;
+/// Pinned wrong-pick rates (wrong picks per detected view) over the suite, as measured with this
+/// code: orig 0 of 99, Ellipse 1 of 99. A change that makes a rule pick wrong more often fails
+/// here. The paper's flight discontinuity rates were 0.056 (orig) and 0.014 (Ellipse).
+const PINNED_WRONG_RATE_ORIG: f64 = 0.0;
+const PINNED_WRONG_RATE_ELLIPSE: f64 = 1.0 / 99.0;
+/// Slack for comparing rates computed from integer counts.
+const RATE_EPS: f64 = 1e-9;
 /// Most views must be detected: the suite is at 1–6 m (26–155 px across) and 10–60° tilt.
 const MIN_DETECTED_FRACTION: f64 = 0.95;
 
@@ -325,15 +328,16 @@ fn ambiguity_rates_of_the_single_marker_rules() {
     let ellipse = wrong_picks(Kind::WhycodeEllipse, &views, &frames, &specs);
     eprintln!("ambiguity single: orig {orig:?}, ellipse {ellipse:?} of {SINGLE_VIEWS}");
     for (name, (wrong, det), pinned) in [
-        ("orig", orig, PINNED_WRONG_ORIG),
-        ("ellipse", ellipse, PINNED_WRONG_ELLIPSE),
+        ("orig", orig, PINNED_WRONG_RATE_ORIG),
+        ("ellipse", ellipse, PINNED_WRONG_RATE_ELLIPSE),
     ] {
         assert!(
             det as f64 >= MIN_DETECTED_FRACTION * SINGLE_VIEWS as f64,
             "{name}: {det}"
         );
+        let rate = wrong as f64 / det as f64;
         assert!(
-            wrong <= pinned,
+            rate <= pinned + RATE_EPS,
             "{name}: {wrong} wrong picks of {det}, pinned {pinned}"
         );
     }
@@ -428,8 +432,9 @@ fn multi_repick_overrides_a_wrong_member_choice() {
 
 /// Views in the Multi ambiguity suite.
 const MULTI_VIEWS: usize = 40;
-/// Pinned wrong picks of the pad pose over the Multi suite (see the final report).
-const PINNED_WRONG_MULTI: usize = 0;
+/// Pinned wrong-pick rate of the pad pose over the Multi suite, as measured: 0 of 40 (the
+/// paper's flight discontinuity rate for Multi was 0.064).
+const PINNED_WRONG_RATE_MULTI: f64 = 0.0;
 
 #[test]
 fn ambiguity_rate_of_the_bundle() {
@@ -447,7 +452,11 @@ fn ambiguity_rate_of_the_bundle() {
         det as f64 >= MIN_DETECTED_FRACTION * MULTI_VIEWS as f64,
         "{det}"
     );
-    assert!(wrong <= PINNED_WRONG_MULTI, "{wrong} wrong of {det}");
+    let rate = wrong as f64 / det as f64;
+    assert!(
+        rate <= PINNED_WRONG_RATE_MULTI + RATE_EPS,
+        "{wrong} wrong of {det}"
+    );
 }
 
 fn all_kinds() -> [Kind; 3] {
