@@ -23,6 +23,10 @@ pub fn default_commit_height_m(kind: Kind) -> f64 {
         Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => {
             0.4
         }
+        // The 0.28 m single WhyCode fills the view sooner; the ring must stay whole in the frame.
+        Kind::WhycodeOrig | Kind::WhycodeEllipse => 0.5,
+        // The bundle's 0.10 m members stay resolvable and inside the view down to here.
+        Kind::WhycodeMulti => 0.45,
     }
 }
 

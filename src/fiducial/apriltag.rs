@@ -87,6 +87,9 @@ impl FamilyHandle {
                     .map_err(|reason| DetectError::Library { kind, reason })?;
                 return Ok(FamilyHandle::Owned(owned));
             }
+            Kind::WhycodeOrig | Kind::WhycodeEllipse | Kind::WhycodeMulti => {
+                return Err(DetectError::Library { kind, reason: "not an AprilTag family".into() });
+            }
         };
         let ptr = NonNull::new(builtin.create_c()).ok_or_else(|| DetectError::Library {
             kind,
@@ -454,7 +457,7 @@ mod tests {
     }
 
     fn family(kind: Kind) -> TagFamily {
-        crate::fiducial::families::layout_for(kind)
+        crate::fiducial::families::layout_for(kind).expect("test kinds are AprilTag kinds")
     }
 
     /// Paints tag `id` with its top-left cell's top-left pixel at `origin`, `ppc` pixels per cell,

@@ -7,6 +7,7 @@
 pub mod apriltag;
 pub mod families;
 pub mod tag_family;
+pub mod whycode;
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 use thiserror::Error;
@@ -85,6 +86,18 @@ pub enum Kind {
     #[value(name = "apriltag-24h10")]
     #[serde(rename = "apriltag-24h10")]
     AprilTag24h10,
+    /// WhyCode with the original "arclength" choice rule (fiducials.md §6.1).
+    #[value(name = "whycode", alias = "whycode-orig")]
+    #[serde(rename = "whycode", alias = "whycode-orig")]
+    WhycodeOrig,
+    /// WhyCode with the radial edge-line choice rule (fiducials.md §6.2).
+    #[value(name = "whycode-ellipse")]
+    #[serde(rename = "whycode-ellipse")]
+    WhycodeEllipse,
+    /// Several coplanar WhyCode markers, the pad pose from their plane (fiducials.md §6.3).
+    #[value(name = "whycode-multi")]
+    #[serde(rename = "whycode-multi")]
+    WhycodeMulti,
 }
 
 impl Kind {
@@ -95,6 +108,9 @@ impl Kind {
             Kind::AprilTag41h12 => "apriltag-41h12",
             Kind::AprilTag36h11 => "apriltag-36h11",
             Kind::AprilTag24h10 => "apriltag-24h10",
+            Kind::WhycodeOrig => "whycode",
+            Kind::WhycodeEllipse => "whycode-ellipse",
+            Kind::WhycodeMulti => "whycode-multi",
         }
     }
 }
@@ -159,5 +175,8 @@ pub fn build(
                 kind, camera, markers,
             )?))
         }
+        Kind::WhycodeOrig | Kind::WhycodeEllipse | Kind::WhycodeMulti => Ok(Box::new(
+            whycode::WhycodeDetector::new(kind, camera, markers)?,
+        )),
     }
 }

@@ -15,6 +15,8 @@
 
 mod apriltag;
 pub mod export;
+pub mod whycode_art;
+
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
@@ -141,9 +143,12 @@ fn build_artwork(kind: Kind, config: &PadConfig) -> Result<Arc<dyn Artwork>, Pad
         Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => {
             Arc::new(apriltag::AprilTagArtwork::new(
                 kind,
-                crate::fiducial::families::layout_for(kind),
+                crate::fiducial::families::layout_for(kind).expect("an AprilTag kind has a layout"),
                 config,
             )?)
+        }
+        Kind::WhycodeOrig | Kind::WhycodeEllipse | Kind::WhycodeMulti => {
+            Arc::new(whycode_art::WhycodeArtwork::new(kind, config)?)
         }
     })
 }

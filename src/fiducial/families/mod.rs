@@ -65,12 +65,14 @@ pub fn tag_custom24h10() -> TagFamily {
 }
 
 /// The layout of the family an AprilTag `kind` detects: what the pad drawing must print.
-pub fn layout_for(kind: Kind) -> TagFamily {
+/// `None` for a system that is not an AprilTag family.
+pub fn layout_for(kind: Kind) -> Option<TagFamily> {
     match kind {
-        Kind::AprilTag48h12 => BuiltinFamily::Custom48h12.layout(),
-        Kind::AprilTag41h12 => BuiltinFamily::Standard41h12.layout(),
-        Kind::AprilTag36h11 => BuiltinFamily::Tag36h11.layout(),
-        Kind::AprilTag24h10 => tag_custom24h10(),
+        Kind::AprilTag48h12 => Some(BuiltinFamily::Custom48h12.layout()),
+        Kind::AprilTag41h12 => Some(BuiltinFamily::Standard41h12.layout()),
+        Kind::AprilTag36h11 => Some(BuiltinFamily::Tag36h11.layout()),
+        Kind::AprilTag24h10 => Some(tag_custom24h10()),
+        Kind::WhycodeOrig | Kind::WhycodeEllipse | Kind::WhycodeMulti => None,
     }
 }
 
