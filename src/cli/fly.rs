@@ -125,6 +125,8 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
         pose: PoseConfig {
             ambiguity: args.ambiguity,
             use_camera_attitude: !args.no_camera_attitude,
+            pad_observation_id: (args.marker == fiducial::Kind::WhycodeMulti)
+                .then_some(fiducial::whycode::BUNDLE_ID),
             ..PoseConfig::default()
         },
         control,

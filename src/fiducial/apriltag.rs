@@ -88,7 +88,10 @@ impl FamilyHandle {
                 return Ok(FamilyHandle::Owned(owned));
             }
             Kind::WhycodeOrig | Kind::WhycodeEllipse | Kind::WhycodeMulti => {
-                return Err(DetectError::Library { kind, reason: "not an AprilTag family".into() });
+                return Err(DetectError::Library {
+                    kind,
+                    reason: "not an AprilTag family".into(),
+                });
             }
         };
         let ptr = NonNull::new(builtin.create_c()).ok_or_else(|| DetectError::Library {

@@ -21,6 +21,9 @@ pub struct PoseConfig {
     pub ambiguity_ratio: f64,
     /// Use the camera attitude from telemetry when the vehicle reports it.
     pub use_camera_attitude: bool,
+    /// A detector that fits the whole pad itself (WhyCode Multi) reports it under this id, with
+    /// the pad origin as its centre; when present it is the pad observation.
+    pub pad_observation_id: Option<u32>,
 }
 
 impl Default for PoseConfig {
@@ -29,6 +32,7 @@ impl Default for PoseConfig {
             ambiguity: AmbiguityRule::Auto,
             ambiguity_ratio: 4.0,
             use_camera_attitude: true,
+            pad_observation_id: None,
         }
     }
 }
@@ -103,7 +107,20 @@ impl PadPoseStage {
                 best = Some((obs, spec, side));
             }
         }
-        let (obs, spec, _) = best?;
+        let pad_origin = MarkerSpec {
+            id: 0,
+            size_m: 0.0,
+            offset_m: nalgebra::Vector2::zeros(),
+        };
+        let whole_pad = self
+            .config
+            .pad_observation_id
+            .and_then(|id| observations.iter().find(|o| o.id == id));
+        let (obs, spec) = match (whole_pad, best) {
+            (Some(pad), _) => (pad, &pad_origin),
+            (None, Some((obs, spec, _))) => (obs, spec),
+            (None, None) => return None,
+        };
         let candidates = [
             pad_candidate(&obs.pose_candidates[0], spec),
             pad_candidate(&obs.pose_candidates[1], spec),

@@ -93,19 +93,27 @@ fn default_fly_json_lands_on_the_pad_precisely() {
     }
 }
 
-#[test]
-fn seeds_1_to_10_with_turned_pads_land_on_the_pad_with_paper_latency() {
+/// The issues' sweep: seeds 1..10, the pad turned 0, 18, ..., 162 deg, latency `paper`.
+fn sweep(marker: &str) -> Vec<FlyReport> {
     let sets: Vec<Vec<String>> = (1..=10u32)
         .map(|seed| {
-            vec![
-                "--seed".into(),
-                seed.to_string(),
-                "--pad-yaw".into(),
-                (18 * (seed - 1)).to_string(),
+            let yaw = (18 * (seed - 1)).to_string();
+            [
+                "--marker",
+                marker,
+                "--seed",
+                &seed.to_string(),
+                "--pad-yaw",
+                &yaw,
             ]
+            .map(String::from)
+            .to_vec()
         })
         .collect();
-    let reports = fly_all(sets);
+    fly_all(sets)
+}
+
+fn assert_nine_of_ten(reports: &[FlyReport]) {
     let on_pad = reports.iter().filter(|r| r.on_pad).count();
     let summary: Vec<String> = reports
         .iter()
@@ -121,4 +129,51 @@ fn seeds_1_to_10_with_turned_pads_land_on_the_pad_with_paper_latency() {
         "{on_pad} of 10 on the pad:\n{}",
         summary.join("\n")
     );
+}
+
+#[test]
+fn apriltag_48h12_sweep_lands_nine_of_ten() {
+    assert_nine_of_ten(&sweep("apriltag-48h12"));
+}
+
+#[test]
+fn apriltag_24h10_sweep_lands_nine_of_ten() {
+    assert_nine_of_ten(&sweep("apriltag-24h10"));
+}
+
+#[test]
+fn whycode_sweep_lands_nine_of_ten() {
+    assert_nine_of_ten(&sweep("whycode"));
+}
+
+#[test]
+fn whycode_ellipse_sweep_lands_nine_of_ten() {
+    assert_nine_of_ten(&sweep("whycode-ellipse"));
+}
+
+#[test]
+fn whycode_multi_flies_every_phase_and_lands() {
+    let r = fly(&args(&[
+        "--marker",
+        "whycode-multi",
+        "--seed",
+        "4",
+        "--pad-yaw",
+        "54",
+    ]))
+    .expect("flight runs");
+    for p in [
+        "search",
+        "approach",
+        "yaw_align",
+        "descent",
+        "landing_commit",
+    ] {
+        assert!(
+            r.phase_durations_s.contains_key(p),
+            "phase {p} missing: {:?}",
+            r.phase_durations_s
+        );
+    }
+    assert!(r.on_pad, "{r:?}");
 }
