@@ -21,5 +21,7 @@ pub mod pose;
 pub mod record;
 pub mod runner;
 pub mod sim;
+#[cfg(test)]
+mod test_support;
 pub mod types;
 pub mod vehicle;

@@ -325,14 +325,8 @@ mod tests {
 
     fn state(status: FlightStatus, height_m: f64, tilt_deg: f64) -> VehicleState {
         VehicleState {
-            time: Timestamp::ZERO,
-            status,
-            height_m,
-            velocity_enu_mps: Vector3::zeros(),
-            heading_rad: 0.0,
             gimbal_tilt_rad: Some(tilt_deg.to_radians()),
-            level_from_cam: None,
-            accepts_commands: true,
+            ..crate::test_support::vehicle_state(status, height_m)
         }
     }
 

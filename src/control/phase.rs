@@ -119,19 +119,9 @@ impl Dwell {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
 
     fn state(status: FlightStatus, height_m: f64) -> VehicleState {
-        VehicleState {
-            time: Timestamp::ZERO,
-            status,
-            height_m,
-            velocity_enu_mps: Vector3::zeros(),
-            heading_rad: 0.0,
-            gimbal_tilt_rad: None,
-            level_from_cam: None,
-            accepts_commands: true,
-        }
+        crate::test_support::vehicle_state(status, height_m)
     }
 
     #[test]

@@ -687,12 +687,6 @@ mod tests {
         Pad::new(Kind::AprilTag48h12, &PadConfig::default()).expect("valid")
     }
 
-    fn temp_dir(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("fl-export-{name}-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("temp dir");
-        dir
-    }
-
     /// Every number-operator pair of an uncompressed PDF content stream, in order.
     fn operations(pdf: &[u8]) -> Vec<(Vec<f64>, String)> {
         let text = String::from_utf8_lossy(pdf);
@@ -712,8 +706,8 @@ mod tests {
     #[test]
     fn pdf_marker_measures_the_requested_size() {
         let pad = pad();
-        let dir = temp_dir("pdf");
-        let path = dir.join("pad.pdf");
+        let dir = crate::test_support::TempDir::new("export-pdf");
+        let path = dir.file("pad.pdf");
         let options = ExportOptions::default();
         write_pad(&pad, &path, &options).expect("written");
         let bytes = std::fs::read(&path).expect("read back");
@@ -779,7 +773,6 @@ mod tests {
         assert!((pad.markers()[0].size_m * 1000.0 - s_mm).abs() < PDF_TOL_MM + step);
         // The caption names the marker and its size.
         assert!(text.contains("id 0: tag size s = 180.00 mm"), "caption");
-        std::fs::remove_dir_all(&dir).expect("clean up");
     }
 
     #[test]
@@ -801,8 +794,8 @@ mod tests {
     #[test]
     fn png_has_the_dpi_and_the_artwork() {
         let pad = pad();
-        let dir = temp_dir("png");
-        let path = dir.join("pad.png");
+        let dir = crate::test_support::TempDir::new("export-png");
+        let path = dir.file("pad.png");
         let options = ExportOptions {
             dpi: 100.0,
             ..ExportOptions::default()
@@ -828,24 +821,23 @@ mod tests {
             img.get_pixel(px(15.0 + 30.0 + 75.0), px(15.0 + 30.0 + 75.0))[0],
             255
         );
-        std::fs::remove_dir_all(&dir).expect("clean up");
     }
 
     #[test]
     fn errors_name_the_problem_and_leave_no_file() {
         let pad = pad();
-        let dir = temp_dir("errors");
-        let e = write_pad(&pad, &dir.join("pad.jpg"), &ExportOptions::default()).expect_err("jpg");
+        let dir = crate::test_support::TempDir::new("export-errors");
+        let e = write_pad(&pad, &dir.file("pad.jpg"), &ExportOptions::default()).expect_err("jpg");
         assert!(
             e.to_string()
                 .ends_with(r#"pad.jpg: unknown extension "jpg", expected .svg, .pdf or .png"#),
             "{e}"
         );
-        let e = write_pad(&pad, &dir.join("pad"), &ExportOptions::default()).expect_err("none");
+        let e = write_pad(&pad, &dir.file("pad"), &ExportOptions::default()).expect_err("none");
         assert!(matches!(e, ExportError::UnknownExtension { .. }));
         let e = write_pad(
             &pad,
-            &dir.join("pad.png"),
+            &dir.file("pad.png"),
             &ExportOptions {
                 dpi: 0.0,
                 ..ExportOptions::default()
@@ -855,7 +847,7 @@ mod tests {
         assert_eq!(e.to_string(), "dpi is 0, expected a positive number");
         let e = write_pad(
             &pad,
-            &dir.join("pad.png"),
+            &dir.file("pad.png"),
             &ExportOptions {
                 dpi: 1e6,
                 ..ExportOptions::default()
@@ -863,14 +855,13 @@ mod tests {
         )
         .expect_err("huge");
         assert!(matches!(e, ExportError::TooLarge { .. }), "{e}");
-        let missing = dir.join("no-such-dir").join("pad.svg");
+        let missing = dir.path().join("no-such-dir").join("pad.svg");
         let e = write_pad(&pad, &missing, &ExportOptions::default()).expect_err("no dir");
         assert!(
             e.to_string().starts_with(&missing.display().to_string()),
             "{e}"
         );
-        let left: Vec<_> = std::fs::read_dir(&dir).expect("list").collect();
+        let left: Vec<_> = std::fs::read_dir(dir.path()).expect("list").collect();
         assert!(left.is_empty(), "no partial or temporary files: {left:?}");
-        std::fs::remove_dir_all(&dir).expect("clean up");
     }
 }

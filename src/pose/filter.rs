@@ -281,13 +281,9 @@ mod tests {
     fn state(t: f64, vel: Vector3<f64>, heading: f64) -> VehicleState {
         VehicleState {
             time: Timestamp::from_secs_f64(t),
-            status: FlightStatus::Flying,
-            height_m: 1.2,
             velocity_enu_mps: vel,
             heading_rad: heading,
-            gimbal_tilt_rad: None,
-            level_from_cam: None,
-            accepts_commands: true,
+            ..crate::test_support::vehicle_state(FlightStatus::Flying, 1.2)
         }
     }
 

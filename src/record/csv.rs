@@ -413,29 +413,10 @@ fn check_header(path: &Path, header: &str) -> Result<(), RecordError> {
 mod tests {
     use super::*;
     use crate::record::phase_names;
+    use crate::test_support::TempDir;
 
     /// A value written with [`FLOAT_DECIMALS`] decimals reads back within half the last digit.
     const ROUND_TRIP_TOL: f64 = 5e-7 + 1e-12;
-
-    struct TempDir(PathBuf);
-    impl TempDir {
-        fn new(name: &str) -> TempDir {
-            let dir = std::env::temp_dir().join(format!(
-                "fiducial-lander-record-csv-{}-{name}",
-                std::process::id()
-            ));
-            std::fs::create_dir_all(&dir).expect("temp dir is writable");
-            TempDir(dir)
-        }
-        fn file(&self, name: &str) -> PathBuf {
-            self.0.join(name)
-        }
-    }
-    impl Drop for TempDir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
 
     /// Records that exercise every cell type, both `Some` and `None`, and every phase.
     fn sample_records() -> Vec<FrameRecord> {

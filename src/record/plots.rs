@@ -832,26 +832,7 @@ mod tests {
         PHASE_APPROACH, PHASE_DESCENT, PHASE_LANDED, PHASE_LANDING_COMMIT, PHASE_SEARCH,
         PHASE_TAKEOFF, PHASE_YAW_ALIGN,
     };
-
-    struct TempDir(PathBuf);
-    impl TempDir {
-        fn new(name: &str) -> TempDir {
-            let dir = std::env::temp_dir().join(format!(
-                "fiducial-lander-record-plots-{}-{name}",
-                std::process::id()
-            ));
-            std::fs::create_dir_all(&dir).expect("temp dir is writable");
-            TempDir(dir)
-        }
-        fn file(&self, name: &str) -> PathBuf {
-            self.0.join(name)
-        }
-    }
-    impl Drop for TempDir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
+    use crate::test_support::TempDir;
 
     /// A synthetic landing: takeoff, search, approach, yaw align, descent, commit, landed, with
     /// a few orientation jumps during the approach. Deterministic.

@@ -7,7 +7,7 @@
 //! DJI Spark's), so body pitch and roll do not reach the camera; only heading and tilt do. The
 //! body tilt is still simulated, for the camera's lever arm and the records.
 
-use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -269,11 +269,6 @@ impl World {
             [d.position_m.x + w.x, d.position_m.y + w.y]
         })
     }
-}
-
-/// The rotation of a heading, for callers that want a matrix.
-pub fn heading_rotation(heading_rad: f64) -> Rotation3<f64> {
-    Rotation3::from_axis_angle(&Vector3::z_axis(), -heading_rad)
 }
 
 #[cfg(test)]
