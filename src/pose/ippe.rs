@@ -259,7 +259,8 @@ fn unit_square_homography(corners: &[Point2<f64>; 4]) -> Result<Matrix3<f64>, Ip
     );
     let h = t_inv * h_local;
     let h22 = h[(2, 2)];
-    if !(h22.abs() > f64::EPSILON * h.abs().max()) {
+    // Also catches NaN: the comparison is false.
+    if h22.abs().partial_cmp(&(f64::EPSILON * h.abs().max())) != Some(std::cmp::Ordering::Greater) {
         return Err(IppeError::Degenerate {
             reason: "the square's centre images at infinity",
         });

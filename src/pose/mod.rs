@@ -1,4 +1,5 @@
 //! From marker observations to where the pad is: the conventions, the pose candidates, the
 //! level-pad assumption, the choice between candidates and the filter.
 
+pub mod bundle;
 pub mod ippe;
