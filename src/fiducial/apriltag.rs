@@ -424,6 +424,7 @@ impl Detector for AprilTagDetector {
 mod tests {
     use super::*;
     use crate::fiducial::tag_family::{Cell, TagFamily};
+    use crate::pose::ippe::square_object_points;
     use crate::types::Timestamp;
     use image::{GrayImage, Luma};
     use nalgebra::{UnitQuaternion, Vector2, Vector3};
@@ -620,6 +621,105 @@ mod tests {
         }
         check_upright(kind, 0, 14);
         check_upright(kind, 17, 16);
+    }
+
+    /// Ray-casts tag `id` of `fam` (tag size `size_m`, a one-cell white margin, grey beyond) at
+    /// `cam_from_tag` = (`rot`, `t`) through the undistorted `cam`, 4x4 supersampled.
+    fn render_tag(
+        cam: &CameraModel,
+        fam: &TagFamily,
+        id: u32,
+        size_m: f64,
+        rot: &UnitQuaternion<f64>,
+        t: &Vector3<f64>,
+    ) -> GrayImage {
+        const SS: u32 = 4;
+        let cells = fam.cells(id).expect("id in family");
+        let cell_m = size_m / fam.width_at_border as f64;
+        let n = fam.total_width;
+        let half_m = 0.5 * n as f64 * cell_m;
+        let normal = rot * Vector3::z();
+        let inv = rot.inverse();
+        GrayImage::from_fn(cam.width, cam.height, |u, v| {
+            let mut sum = 0u32;
+            for sy in 0..SS {
+                for sx in 0..SS {
+                    let x = u as f64 - 0.5 + (sx as f64 + 0.5) / SS as f64;
+                    let y = v as f64 - 0.5 + (sy as f64 + 0.5) / SS as f64;
+                    let d = Vector3::new((x - cam.cx) / cam.fx, (y - cam.cy) / cam.fy, 1.0);
+                    let lambda = normal.dot(t) / normal.dot(&d);
+                    let p = inv * (d * lambda - t);
+                    let cx = ((p.x + half_m) / cell_m).floor() as i32;
+                    let cy = ((p.y + half_m) / cell_m).floor() as i32;
+                    let val = if lambda <= 0.0 || cx < -1 || cy < -1 || cx > n || cy > n {
+                        GREY
+                    } else if cx < 0 || cy < 0 || cx == n || cy == n {
+                        255
+                    } else if cells[cy as usize][cx as usize] == Cell::White {
+                        255
+                    } else {
+                        0
+                    };
+                    sum += val as u32;
+                }
+            }
+            Luma([(sum / (SS * SS)) as u8])
+        })
+    }
+
+    #[test]
+    fn ray_cast_round_trip_over_distance_and_tilt() {
+        // Rendered (anti-aliased) corners: fiducials.md §13.1's 0.3 px.
+        const RENDER_CORNER_TOL_PX: f64 = 0.3;
+        // The candidate nearest the truth, §13.1: R within 1 deg.
+        const RENDER_ROTATION_TOL_DEG: f64 = 1.0;
+        // Depth error relative to distance: corner error 0.3 px over a >= 40 px tag.
+        const RENDER_DEPTH_REL_TOL: f64 = 0.02;
+        // From this tilt on the error ratio separates the candidates: the first is the truth.
+        const CHOICE_RELIABLE_TILT_DEG: f64 = 30.0;
+        let cam = CameraModel::from_hfov(960, 720, 82.0);
+        let kind = Kind::AprilTag48h12;
+        let fam = family(kind);
+        let size_m = 0.3;
+        let mut det = AprilTagDetector::new(kind, &cam, &[spec(42, size_m)]).expect("detector");
+        let mut out = Vec::new();
+        for &dist in &[0.5, 1.0, 2.0, 4.0] {
+            for &tilt in &[0.0, 20.0, 40.0, 60.0] {
+                let rot =
+                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (tilt as f64).to_radians())
+                        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4);
+                let t = Vector3::new(0.05 * dist, -0.03 * dist, dist);
+                let img = render_tag(&cam, &fam, 42, size_m, &rot, &t);
+                out.clear();
+                det.detect(&frame(img), &mut out).expect("detect");
+                assert_eq!(out.len(), 1, "dist {dist} tilt {tilt}");
+                let obs = &out[0];
+                let truth = square_object_points(size_m)
+                    .map(|p| cam.project(&(rot * p + t)).expect("in front"));
+                for (got, want) in obs.image_points.iter().zip(truth.iter()) {
+                    assert!(
+                        (got - want).norm() < RENDER_CORNER_TOL_PX,
+                        "dist {dist} tilt {tilt}: corner {got} vs {want}"
+                    );
+                }
+                let errs = obs
+                    .pose_candidates
+                    .map(|c| c.rotation.angle_to(&rot).to_degrees());
+                let nearest = if errs[0] <= errs[1] { 0 } else { 1 };
+                assert!(
+                    errs[nearest] < RENDER_ROTATION_TOL_DEG,
+                    "dist {dist} tilt {tilt}: {errs:?}"
+                );
+                if tilt >= CHOICE_RELIABLE_TILT_DEG {
+                    assert_eq!(nearest, 0, "dist {dist} tilt {tilt}: {errs:?}");
+                }
+                let z = obs.pose_candidates[nearest].translation_m.z;
+                assert!(
+                    (z - dist).abs() < RENDER_DEPTH_REL_TOL * dist,
+                    "{z} vs {dist}"
+                );
+            }
+        }
     }
 
     #[test]
