@@ -633,13 +633,48 @@ mod tests {
         rot: &UnitQuaternion<f64>,
         t: &Vector3<f64>,
     ) -> GrayImage {
+        render_nested(cam, &[(fam, id, size_m)], rot, t)
+    }
+
+    /// Ray-casts concentric tags, outermost first: a point takes the innermost layer whose
+    /// extent (with its one-cell white margin) holds it, so children cover their parent's free
+    /// centre.
+    fn render_nested(
+        cam: &CameraModel,
+        layers: &[(&TagFamily, u32, f64)],
+        rot: &UnitQuaternion<f64>,
+        t: &Vector3<f64>,
+    ) -> GrayImage {
         const SS: u32 = 4;
-        let cells = fam.cells(id).expect("id in family");
-        let cell_m = size_m / fam.width_at_border as f64;
-        let n = fam.total_width;
-        let half_m = 0.5 * n as f64 * cell_m;
+        let grids: Vec<_> = layers
+            .iter()
+            .map(|(fam, id, size_m)| {
+                let cell_m = size_m / fam.width_at_border as f64;
+                let n = fam.total_width;
+                (fam.cells(*id).expect("id in family"), cell_m, n)
+            })
+            .collect();
         let normal = rot * Vector3::z();
         let inv = rot.inverse();
+        let sample = |px: f64, py: f64| -> u8 {
+            for (cells, cell_m, n) in grids.iter().rev() {
+                let half_m = 0.5 * *n as f64 * cell_m;
+                let cx = ((px + half_m) / cell_m).floor() as i32;
+                let cy = ((py + half_m) / cell_m).floor() as i32;
+                if cx < -1 || cy < -1 || cx > *n || cy > *n {
+                    continue;
+                }
+                if cx < 0 || cy < 0 || cx == *n || cy == *n {
+                    return 255;
+                }
+                return if cells[cy as usize][cx as usize] == Cell::White {
+                    255
+                } else {
+                    0
+                };
+            }
+            GREY
+        };
         GrayImage::from_fn(cam.width, cam.height, |u, v| {
             let mut sum = 0u32;
             for sy in 0..SS {
@@ -648,23 +683,50 @@ mod tests {
                     let y = v as f64 - 0.5 + (sy as f64 + 0.5) / SS as f64;
                     let d = Vector3::new((x - cam.cx) / cam.fx, (y - cam.cy) / cam.fy, 1.0);
                     let lambda = normal.dot(t) / normal.dot(&d);
-                    let p = inv * (d * lambda - t);
-                    let cx = ((p.x + half_m) / cell_m).floor() as i32;
-                    let cy = ((p.y + half_m) / cell_m).floor() as i32;
-                    let val = if lambda <= 0.0 || cx < -1 || cy < -1 || cx > n || cy > n {
+                    let val = if lambda <= 0.0 {
                         GREY
-                    } else if cx < 0 || cy < 0 || cx == n || cy == n {
-                        255
-                    } else if cells[cy as usize][cx as usize] == Cell::White {
-                        255
                     } else {
-                        0
+                        let p = inv * (d * lambda - t);
+                        sample(p.x, p.y)
                     };
                     sum += val as u32;
                 }
             }
             Luma([(sum / (SS * SS)) as u8])
         })
+    }
+
+    #[test]
+    fn nested_24h10_pad_gives_every_member_and_one_bundle_pose() {
+        // Each member's corners as in the single-tag round trip; the bundle is within 1 deg.
+        const NESTED_ROTATION_TOL_DEG: f64 = 1.0;
+        const NESTED_DEPTH_REL_TOL: f64 = 0.02;
+        let cam = CameraModel::from_hfov(960, 720, 82.0);
+        let kind = Kind::AprilTag24h10;
+        let fam = family(kind);
+        let outer_m = 0.49;
+        let pad = [spec(2, outer_m), spec(1, outer_m / 7.0)];
+        let mut det = AprilTagDetector::new(kind, &cam, &pad).expect("detector");
+        let rot = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.6)
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -0.3);
+        let t = Vector3::new(0.05, 0.02, 1.2);
+        let img = render_nested(
+            &cam,
+            &[(&fam, 2, outer_m), (&fam, 1, outer_m / 7.0)],
+            &rot,
+            &t,
+        );
+        let mut out = Vec::new();
+        det.detect(&frame(img), &mut out).expect("detect");
+        let mut ids: Vec<u32> = out.iter().map(|o| o.id).collect();
+        ids.sort();
+        assert_eq!(ids, vec![1, 2]);
+        let b = crate::pose::bundle::bundle_pose(&out, &pad, &cam).expect("a pose");
+        assert_eq!(b.members, 2);
+        let err = b.candidates[0].rotation.angle_to(&rot).to_degrees();
+        assert!(err < NESTED_ROTATION_TOL_DEG, "{err} deg");
+        let dz = (b.candidates[0].translation_m - t).norm();
+        assert!(dz < NESTED_DEPTH_REL_TOL * t.z, "{dz} m");
     }
 
     #[test]
