@@ -2,6 +2,7 @@
 //! level-pad assumption, the choice between candidates and the filter.
 
 pub mod ambiguity;
+pub mod bundle;
 pub mod filter;
 pub mod frames;
 pub mod ippe;
