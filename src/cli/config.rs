@@ -20,9 +20,10 @@ struct FileConfig {
 /// the gimbal pointing down (docs/phases.md).
 pub fn default_commit_height_m(kind: Kind) -> f64 {
     match kind {
-        Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => {
-            0.4
-        }
+        // Nested pads: the inner tags keep the pad tracked after the outer one leaves the view.
+        Kind::AprilTag48h12 | Kind::AprilTag24h10 => 0.2,
+        // A single tag must stay whole in the view of a camera pointing (nearly) down.
+        Kind::AprilTag41h12 | Kind::AprilTag36h11 => 0.4,
         // The 0.28 m single WhyCode fills the view sooner; the ring must stay whole in the frame.
         Kind::WhycodeOrig | Kind::WhycodeEllipse => 0.5,
         // The bundle's 0.10 m members stay resolvable and inside the view down to here.

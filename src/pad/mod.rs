@@ -55,6 +55,15 @@ impl Default for PadConfig {
 }
 
 impl PadConfig {
+    /// The pad a system flies by default: the paper's AprilTag systems on their nested pads of
+    /// three concentric tags (ids 2, 1, 0, fiducials.md §11), everything else a single marker.
+    pub fn default_for(kind: Kind) -> Self {
+        match kind {
+            Kind::AprilTag48h12 | Kind::AprilTag24h10 => PadConfig::nested(DEFAULT_PAD_WIDTH_M, 3),
+            _ => PadConfig::default(),
+        }
+    }
+
     /// A nested pad of `nesting_levels` tags with the default ids, outermost first: `n-1, ..., 1,
     /// 0` (fiducials.md §11 draws ids 2, 1, 0 for three levels).
     pub fn nested(width_m: f64, nesting_levels: u32) -> Self {

@@ -1,12 +1,13 @@
 //! The pad pose stage: the detected markers of one frame -> one [`PadObservation`].
 //!
-//! It keeps only markers that belong to the pad, forms the pad's two candidates (one member: its
-//! own pair, moved to the pad origin; several: the bundle pose), chooses between them
+//! It keeps only markers that belong to the pad, forms the pad's two candidates from every visible
+//! member ([`bundle::bundle_pose`]; one member: its own pair, moved to the pad origin), chooses between them
 //! ([`super::ambiguity`]) and expresses the result in the level frame ([`super::frames`]).
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 
 use super::ambiguity::{self, AmbiguityRule, ChoiceReason};
+use super::bundle;
 use super::frames::{self, LevelPad};
 use crate::camera::CameraModel;
 use crate::fiducial::{MarkerObservation, MarkerSpec, PoseCandidate};
@@ -58,14 +59,8 @@ pub struct PadPoseStage {
     previous: Option<UnitQuaternion<f64>>,
 }
 
-fn pad_candidate(c: &PoseCandidate, spec: &MarkerSpec) -> PadPoseCandidate {
-    // p_cam = R (p_pad - offset) + t, so the pad origin sits at t - R offset.
-    let offset = Vector3::new(spec.offset_m.x, spec.offset_m.y, 0.0);
-    PadPoseCandidate {
-        rotation: c.rotation,
-        translation_m: c.translation_m - c.rotation * offset,
-        reprojection_rms_px: c.reprojection_rms_px,
-    }
+fn pad_candidate(c: &PoseCandidate) -> PadPoseCandidate {
+    PadPoseCandidate { rotation: c.rotation, translation_m: c.translation_m, reprojection_rms_px: c.reprojection_rms_px }
 }
 
 impl PadPoseStage {
@@ -95,36 +90,19 @@ impl PadPoseStage {
     ) -> Option<PadEstimate> {
         // The largest member in the image carries the most information; bundle fitting over all
         // members replaces this once available.
-        let mut best: Option<(&MarkerObservation, &MarkerSpec, f64)> = None;
-        let mut members = 0u32;
-        for obs in observations {
-            let Some(spec) = self.markers.iter().find(|m| m.id == obs.id) else {
-                continue;
-            };
-            members += 1;
-            let side = image_extent_px(&obs.image_points);
-            if best.is_none_or(|(_, _, s)| side > s) {
-                best = Some((obs, spec, side));
+        // A detector that fits the whole pad itself (WhyCode Multi) has the last word; otherwise
+        // the pad comes from every visible member at once (one member: its own pair).
+        let whole_pad = self.config.pad_observation_id.and_then(|id| observations.iter().find(|o| o.id == id));
+        let (candidates, members) = match whole_pad {
+            Some(pad) => {
+                let members = observations.iter().filter(|o| self.markers.iter().any(|m| m.id == o.id)).count();
+                (pad.pose_candidates.map(|c| pad_candidate(&c)), members as u32)
             }
-        }
-        let pad_origin = MarkerSpec {
-            id: 0,
-            size_m: 0.0,
-            offset_m: nalgebra::Vector2::zeros(),
+            None => {
+                let b = bundle::bundle_pose(observations, &self.markers, &self.camera)?;
+                (b.candidates.map(|c| pad_candidate(&c)), b.members)
+            }
         };
-        let whole_pad = self
-            .config
-            .pad_observation_id
-            .and_then(|id| observations.iter().find(|o| o.id == id));
-        let (obs, spec) = match (whole_pad, best) {
-            (Some(pad), _) => (pad, &pad_origin),
-            (None, Some((obs, spec, _))) => (obs, spec),
-            (None, None) => return None,
-        };
-        let candidates = [
-            pad_candidate(&obs.pose_candidates[0], spec),
-            pad_candidate(&obs.pose_candidates[1], spec),
-        ];
         let attitude = level_from_cam.filter(|_| self.config.use_camera_attitude);
         let (index, reason) = ambiguity::choose(
             &candidates,
@@ -164,14 +142,4 @@ impl PadPoseStage {
             normal_cam: chosen.rotation * Vector3::z(),
         })
     }
-}
-
-/// The larger side of the points' bounding box, pixels.
-fn image_extent_px(points: &[Point2<f64>; 4]) -> f64 {
-    let (mut lo, mut hi) = (points[0], points[0]);
-    for p in points {
-        lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
-        hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
-    }
-    (hi.x - lo.x).max(hi.y - lo.y)
 }

@@ -42,7 +42,7 @@ impl Scenario {
         Scenario {
             seed,
             marker,
-            pad: PadConfig::default(),
+            pad: PadConfig::default_for(marker),
             pad_yaw_deg: 0.0,
             start_distance_m: 2.5,
             latency: LatencyProfile::Paper,

@@ -37,7 +37,8 @@ pub struct DroneParams {
     pub autoland_descent_mps: f64,
     /// Side of the square footprint, metres (DJI Spark: 0.143).
     pub footprint_m: f64,
-    /// Camera position in the body frame (forward, right, down), metres.
+    /// Camera position in the body frame (forward, right, down), metres, relative to the
+    /// drone's reference point: the bottom of its landing gear, which touches the ground.
     pub camera_offset_frd_m: Vector3<f64>,
     /// Gimbal tilt limits, radians (DJI Spark: -85 deg to 0).
     pub gimbal_min_rad: f64,
@@ -58,7 +59,7 @@ impl DroneParams {
             takeoff_climb_mps: 0.6,
             autoland_descent_mps: 0.4,
             footprint_m: 0.143,
-            camera_offset_frd_m: Vector3::new(0.04, 0.0, 0.02),
+            camera_offset_frd_m: Vector3::new(0.04, 0.0, -0.03),
             gimbal_min_rad: (-85f64).to_radians(),
             gimbal_max_rad: 0.0,
             gimbal_max_rate_rps: 90f64.to_radians(),
@@ -82,7 +83,8 @@ pub struct Wind {
 /// The drone's true state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DroneState {
-    /// Position of the body centre in the world (east, north, up), metres.
+    /// Position of the reference point (the landing gear's bottom) in the world (east, north,
+    /// up), metres; up is the height above the ground.
     pub position_m: Vector3<f64>,
     /// Velocity in the world, m/s.
     pub velocity_mps: Vector3<f64>,
