@@ -32,7 +32,7 @@ fn main() -> ExitCode {
                 )
             }) {
                 ExitCode::from(cli::EXIT_VEHICLE_REFUSED)
-            } else if e.chain().any(|c| c.is::<cli::UsageError>()) {
+            } else if cli::is_usage_error(&e) {
                 ExitCode::from(cli::EXIT_USAGE)
             } else {
                 ExitCode::from(cli::EXIT_FAILURE)

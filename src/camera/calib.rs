@@ -18,7 +18,7 @@ use super::{CameraModel, Distortion};
 #[derive(Debug, Error)]
 pub enum CalibrationError {
     /// The file could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}: cannot read")]
     Io {
         /// The file.
         path: String,
@@ -27,7 +27,7 @@ pub enum CalibrationError {
         source: std::io::Error,
     },
     /// The text is not YAML of the expected shape (missing key, unknown key, wrong type).
-    #[error("{origin}: not a ROS camera calibration: {source}")]
+    #[error("{origin}: not a ROS camera calibration")]
     Yaml {
         /// The file or other origin of the text.
         origin: String,

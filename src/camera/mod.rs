@@ -35,7 +35,7 @@ pub enum CameraError {
         reason: String,
     },
     /// The source itself failed (device gone, file unreadable).
-    #[error("{source_name}: {source}")]
+    #[error("{source_name}: cannot read")]
     Io {
         /// The device, file or peer.
         source_name: String,

@@ -29,6 +29,28 @@ pub struct Cli {
 pub enum CommandArgs {
     /// Fly one landing (the built-in simulator unless a vehicle is named).
     Fly(FlyArgs),
+    /// Write a printable pad (SVG, PDF or PNG by the file's extension) at exact physical scale.
+    Pad(PadArgs),
+}
+
+/// `pad`: a printable landing pad, the very drawing the simulator renders.
+#[derive(Debug, Clone, Args)]
+pub struct PadArgs {
+    /// The fiducial system to draw.
+    #[arg(long, value_enum)]
+    pub marker: fiducial::Kind,
+    /// Side of the white pad at its widest, metres (the markers scale with it).
+    #[arg(long = "size", value_name = "METRES", default_value_t = crate::pad::DEFAULT_PAD_WIDTH_M, allow_negative_numbers = true)]
+    pub size_m: f64,
+    /// Concentric tags (AprilTag 48h12 and 24h10 only; default: the system's flying pad).
+    #[arg(long, value_name = "N")]
+    pub nesting_levels: Option<u32>,
+    /// PNG resolution, dots per inch.
+    #[arg(long, default_value_t = 300.0)]
+    pub dpi: f64,
+    /// The file to write: .svg, .pdf or .png.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
 }
 
 /// `fly`: one landing.

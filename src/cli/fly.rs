@@ -110,9 +110,8 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
         config::control_config(args.config.as_deref(), args.marker, args.commit_height_m)?;
     let camera = match &args.camera_calibration {
         Some(path) => {
-            // The calibration error names the file and the field already.
-            calib::load(path)
-                .map_err(|e| super::UsageError(format!("--camera-calibration: {e}")))?
+            // The calibration error names the file and the field; the context marks it as usage.
+            calib::load(path).context(super::UsageError("--camera-calibration".into()))?
         }
         None => CameraModel::spark(),
     };

@@ -4,6 +4,7 @@
 pub mod args;
 pub mod config;
 pub mod fly;
+pub mod pad;
 
 use std::process::ExitCode;
 
@@ -36,6 +37,10 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
                 ExitCode::from(EXIT_NOT_ON_PAD)
             })
         }
+        CommandArgs::Pad(a) => {
+            pad::write(a)?;
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }
 
@@ -43,3 +48,9 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct UsageError(pub String);
+
+/// True when `e` is, or was given the context of, a [`UsageError`].
+pub fn is_usage_error(e: &anyhow::Error) -> bool {
+    // A context value is found by downcasting the error, not by walking its chain of sources.
+    e.downcast_ref::<UsageError>().is_some() || e.chain().any(|c| c.is::<UsageError>())
+}

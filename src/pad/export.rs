@@ -83,7 +83,7 @@ pub enum ExportError {
         height: u64,
     },
     /// Writing or renaming failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: cannot write")]
     Io {
         /// The file being written.
         path: PathBuf,
@@ -92,7 +92,7 @@ pub enum ExportError {
         source: std::io::Error,
     },
     /// The PNG encoder failed.
-    #[error("{path}: PNG encoding failed: {source}")]
+    #[error("{path}: PNG encoding failed")]
     Png {
         /// The requested file.
         path: PathBuf,

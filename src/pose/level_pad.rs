@@ -60,7 +60,11 @@ pub struct PadPoseStage {
 }
 
 fn pad_candidate(c: &PoseCandidate) -> PadPoseCandidate {
-    PadPoseCandidate { rotation: c.rotation, translation_m: c.translation_m, reprojection_rms_px: c.reprojection_rms_px }
+    PadPoseCandidate {
+        rotation: c.rotation,
+        translation_m: c.translation_m,
+        reprojection_rms_px: c.reprojection_rms_px,
+    }
 }
 
 impl PadPoseStage {
@@ -92,11 +96,20 @@ impl PadPoseStage {
         // members replaces this once available.
         // A detector that fits the whole pad itself (WhyCode Multi) has the last word; otherwise
         // the pad comes from every visible member at once (one member: its own pair).
-        let whole_pad = self.config.pad_observation_id.and_then(|id| observations.iter().find(|o| o.id == id));
+        let whole_pad = self
+            .config
+            .pad_observation_id
+            .and_then(|id| observations.iter().find(|o| o.id == id));
         let (candidates, members) = match whole_pad {
             Some(pad) => {
-                let members = observations.iter().filter(|o| self.markers.iter().any(|m| m.id == o.id)).count();
-                (pad.pose_candidates.map(|c| pad_candidate(&c)), members as u32)
+                let members = observations
+                    .iter()
+                    .filter(|o| self.markers.iter().any(|m| m.id == o.id))
+                    .count();
+                (
+                    pad.pose_candidates.map(|c| pad_candidate(&c)),
+                    members as u32,
+                )
             }
             None => {
                 let b = bundle::bundle_pose(observations, &self.markers, &self.camera)?;

@@ -26,7 +26,7 @@ pub const FLOAT_DECIMALS: usize = 6;
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// The file could not be created or written.
-    #[error("{path}: cannot write records: {source}", path = .path.display())]
+    #[error("{path}: cannot write records", path = .path.display())]
     Write {
         /// The file.
         path: PathBuf,
@@ -35,7 +35,7 @@ pub enum RecordError {
         source: io::Error,
     },
     /// The file could not be opened or read.
-    #[error("{path}: cannot read records: {source}", path = .path.display())]
+    #[error("{path}: cannot read records", path = .path.display())]
     Read {
         /// The file.
         path: PathBuf,

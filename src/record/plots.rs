@@ -88,7 +88,7 @@ pub enum PlotError {
         message: String,
     },
     /// The PNG could not be encoded or written.
-    #[error("{path}: cannot write PNG: {source}", path = .path.display())]
+    #[error("{path}: cannot write PNG", path = .path.display())]
     Write {
         /// The figure's file.
         path: PathBuf,

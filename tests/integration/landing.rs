@@ -15,6 +15,7 @@ fn args(extra: &[&str]) -> FlyArgs {
     argv.extend_from_slice(extra);
     match Cli::parse_from(argv).command {
         CommandArgs::Fly(a) => a,
+        other => panic!("parsed {other:?} from a fly command line"),
     }
 }
 

@@ -2,6 +2,7 @@
 
 mod cli;
 mod landing;
+mod pad;
 
 /// The release binary under test.
 pub fn binary() -> std::process::Command {
