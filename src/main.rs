@@ -11,6 +11,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let level = match (cli.quiet, cli.verbose) {
         (true, _) => "warn",
+        // An experiment's many parallel landings would bury its progress bar in phase changes.
+        (false, 0) if matches!(cli.command, cli::args::CommandArgs::Experiment(_)) => "warn",
         (false, 0) => "info",
         (false, 1) => "debug",
         _ => "trace",

@@ -29,6 +29,9 @@ pub struct Cli {
 pub enum CommandArgs {
     /// Fly one landing (the built-in simulator unless a vehicle is named).
     Fly(FlyArgs),
+    /// The paper's experiment: many landings per fiducial system, the pad turned 18 deg clockwise
+    /// after each, results beside the paper's.
+    Experiment(ExperimentArgs),
     /// Write a printable pad (SVG, PDF or PNG by the file's extension) at exact physical scale.
     Pad(PadArgs),
 }
@@ -111,6 +114,86 @@ pub struct FlyArgs {
     #[arg(long, value_name = "DIR")]
     pub log: Option<PathBuf>,
     /// Print one JSON object with the outcome on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Which systems an experiment flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MarkerSelection {
+    /// The paper's five systems.
+    All,
+    /// One system.
+    One(fiducial::Kind),
+}
+
+impl MarkerSelection {
+    /// The paper's five systems, in its table's order.
+    pub const PAPER_SYSTEMS: [fiducial::Kind; 5] = [
+        fiducial::Kind::AprilTag48h12,
+        fiducial::Kind::AprilTag24h10,
+        fiducial::Kind::WhycodeOrig,
+        fiducial::Kind::WhycodeEllipse,
+        fiducial::Kind::WhycodeMulti,
+    ];
+
+    /// The systems selected.
+    pub fn kinds(self) -> Vec<fiducial::Kind> {
+        match self {
+            MarkerSelection::All => Self::PAPER_SYSTEMS.to_vec(),
+            MarkerSelection::One(k) => vec![k],
+        }
+    }
+}
+
+fn parse_selection(s: &str) -> Result<MarkerSelection, String> {
+    if s == "all" {
+        return Ok(MarkerSelection::All);
+    }
+    <fiducial::Kind as clap::ValueEnum>::from_str(s, false)
+        .map(MarkerSelection::One)
+        .map_err(|_| {
+            let names: Vec<String> = <fiducial::Kind as clap::ValueEnum>::value_variants()
+                .iter()
+                .filter_map(|k| {
+                    clap::ValueEnum::to_possible_value(k).map(|v| v.get_name().to_string())
+                })
+                .collect();
+            format!("no fiducial system {s:?}; choose all, {}", names.join(", "))
+        })
+}
+
+/// `experiment`: method.md §3 for one or all systems.
+#[derive(Debug, Clone, Args)]
+pub struct ExperimentArgs {
+    /// `all` (the paper's five systems) or one system.
+    #[arg(long, value_name = "all|MARKER", default_value = "all", value_parser = parse_selection)]
+    pub marker: MarkerSelection,
+    /// Landings per system; the pad turns 18 deg clockwise after each.
+    #[arg(long, default_value_t = 20)]
+    pub landings: u32,
+    /// The simulated camera link's latency profile.
+    #[arg(long, value_enum, default_value_t = LatencyProfile::Paper)]
+    pub latency: LatencyProfile,
+    /// Landing i uses seed `seed + i` (the same seeds for every system).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Planar distance from the start to the pad, metres.
+    #[arg(long = "start-distance", value_name = "M", default_value_t = 2.5)]
+    pub start_distance_m: f64,
+    /// How ambiguous marker orientations are resolved.
+    #[arg(long, value_enum, default_value_t = AmbiguityRule::Auto)]
+    pub ambiguity: AmbiguityRule,
+    /// Ignore the camera attitude the vehicle reports (the paper's level-pad-only pipeline).
+    #[arg(long)]
+    pub no_camera_attitude: bool,
+    /// Landings flown at once (default: the number of cores). Results do not depend on it.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Write per-landing records and the paper's figures into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object with the results on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
 }

@@ -106,6 +106,23 @@ pub fn scenario(args: &FlyArgs) -> Scenario {
 /// # Errors
 /// Bad flags or files (named), or a failure of the detector or the simulated vehicle.
 pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
+    let show_progress = std::io::stderr().is_terminal() && !args.json;
+    let (report, records) = fly_recorded(args, show_progress)?;
+    if let Some(dir) = &args.log {
+        write_log(dir, &records)?;
+    }
+    Ok(report)
+}
+
+/// Flies one landing and returns its report with the per-frame records; `show_progress` draws a
+/// one-line progress indicator on stderr. `--log` is left to the caller.
+///
+/// # Errors
+/// As [`fly`].
+pub fn fly_recorded(
+    args: &FlyArgs,
+    show_progress: bool,
+) -> anyhow::Result<(FlyReport, Vec<FrameRecord>)> {
     let control =
         config::control_config(args.config.as_deref(), args.marker, args.commit_height_m)?;
     let camera = match &args.camera_calibration {
@@ -133,7 +150,6 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
     };
     let mut source = sim.frame_source();
     let mut vehicle = sim.vehicle();
-    let show_progress = std::io::stderr().is_terminal() && !args.json;
     let mut progress = |r: &FrameRecord| {
         if show_progress && r.seq % 10 == 0 {
             eprint!(
@@ -163,9 +179,6 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
         eprintln!();
     }
     let wall_s = wall.elapsed().as_secs_f64();
-    if let Some(dir) = &args.log {
-        write_log(dir, &outcome.records)?;
-    }
     let touchdown = sim.touchdown();
     let summary = RunSummary::from_records(&outcome.records);
     let mut phase_durations_s = serde_json::Map::new();
@@ -173,7 +186,7 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
         phase_durations_s.insert(name.to_string(), serde_json::json!(d));
     }
     let end_s = outcome.end_time.as_secs_f64();
-    Ok(FlyReport {
+    let report = FlyReport {
         backend: args.backend.name(),
         marker: args.marker.name(),
         seed: args.seed,
@@ -196,11 +209,12 @@ pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
         detect_ms_median: summary.detect_ms_median.unwrap_or(0.0),
         latency_s_median: summary.latency_s_median.unwrap_or(0.0),
         sim_speed: if wall_s > 0.0 { end_s / wall_s } else { 0.0 },
-    })
+    };
+    Ok((report, outcome.records))
 }
 
 /// Writes `frames.csv` and the figures of the paper into `dir`.
-fn write_log(dir: &Path, records: &[FrameRecord]) -> anyhow::Result<()> {
+pub fn write_log(dir: &Path, records: &[FrameRecord]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("--log: creating {}", dir.display()))?;
     let mut csv = CsvRecorder::create(dir.join("frames.csv"))?;
     for r in records {

@@ -3,6 +3,7 @@
 
 pub mod args;
 pub mod config;
+pub mod experiment;
 pub mod fly;
 pub mod pad;
 
@@ -36,6 +37,18 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
             } else {
                 ExitCode::from(EXIT_NOT_ON_PAD)
             })
+        }
+        CommandArgs::Experiment(a) => {
+            let report = experiment::run(a)?;
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::to_string(&experiment::json_value(&report))?
+                );
+            } else {
+                print!("{}", experiment::table(&report));
+            }
+            Ok(ExitCode::SUCCESS)
         }
         CommandArgs::Pad(a) => {
             pad::write(a)?;

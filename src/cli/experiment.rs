@@ -1,0 +1,352 @@
+//! `experiment`: the paper's experiment (method.md §3) in the simulator. Each system flies
+//! `landings` landings from 2.5 m, facing away; landing i uses seed `seed + i` and the pad turned
+//! `18 i` degrees clockwise. Landings run in parallel, each fully determined by its seed, so the
+//! outcomes do not depend on `--jobs` (detection times are measured, and do).
+
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use anyhow::Context;
+use serde::Serialize;
+
+use super::args::{ExperimentArgs, FlyArgs};
+use super::fly::{fly_recorded, write_log, FlyReport};
+use super::UsageError;
+use crate::fiducial::Kind;
+use crate::record::csv::CsvRecorder;
+use crate::record::metrics::{median, percentile, RunSummary};
+use crate::record::{plots, FrameRecord};
+use crate::vehicle;
+
+/// The paper's figures for one system (method.md §3).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PaperFigures {
+    /// Landings on the pad, of 20.
+    pub on_pad_of_20: u32,
+    /// Detection rate on a Raspberry Pi 4, Hz, mean.
+    pub detect_hz: f64,
+    /// Detection rate standard deviation, Hz.
+    pub detect_hz_sd: f64,
+    /// Orientation-discontinuity rate, mean.
+    pub discontinuity_rate: f64,
+}
+
+/// The paper's results table, where the system was in it.
+pub fn paper_figures(kind: Kind) -> Option<PaperFigures> {
+    let f = |on_pad_of_20, detect_hz, detect_hz_sd, discontinuity_rate| {
+        Some(PaperFigures {
+            on_pad_of_20,
+            detect_hz,
+            detect_hz_sd,
+            discontinuity_rate,
+        })
+    };
+    match kind {
+        Kind::AprilTag48h12 => f(20, 16.27, 1.53, 0.026),
+        Kind::AprilTag24h10 => f(20, 16.15, 1.76, 0.161),
+        Kind::WhycodeOrig => f(20, 26.23, 0.44, 0.056),
+        Kind::WhycodeEllipse => f(20, 26.10, 0.37, 0.014),
+        Kind::WhycodeMulti => f(0, 22.88, 3.51, 0.064),
+        Kind::AprilTag41h12 | Kind::AprilTag36h11 => None,
+    }
+}
+
+/// Median, 95th percentile and maximum.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Spread {
+    /// Median.
+    pub median: f64,
+    /// 95th percentile.
+    pub p95: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// A median only.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Median {
+    /// Median.
+    pub median: f64,
+}
+
+/// One system's results.
+#[derive(Debug, Clone, Serialize)]
+pub struct SystemResult {
+    /// Landings flown.
+    pub landings: usize,
+    /// Landings with the whole footprint on the pad.
+    pub on_pad: usize,
+    /// Camera-to-pad-centre distance at touchdown over the landings that touched down, metres.
+    pub touchdown_error_m: Option<Spread>,
+    /// Wrong pose candidates per judged detection, pooled over the landings.
+    pub wrong_candidate_rate: Option<f64>,
+    /// Pad-normal jumps over 20 deg per pair of consecutive detections, pooled.
+    pub discontinuity_rate: Option<f64>,
+    /// Detector rate on this machine: 1000 / mean detection time, Hz.
+    pub detect_hz: Option<f64>,
+    /// Simulated time from the start to touchdown.
+    pub time_to_land_s: Option<Median>,
+    /// Pad losses summed over the landings.
+    pub pad_losses: u32,
+    /// The paper's figures.
+    pub paper: Option<PaperFigures>,
+}
+
+/// The whole experiment; [`json_value`] is what `--json` prints.
+#[derive(Debug, Clone)]
+pub struct ExperimentReport {
+    /// The latency profile.
+    pub latency: &'static str,
+    /// Landings per system.
+    pub landings_per_system: u32,
+    /// Results per system name, in the paper's order.
+    pub systems: Vec<(&'static str, SystemResult)>,
+}
+
+struct Landing {
+    report: FlyReport,
+    records: Vec<FrameRecord>,
+}
+
+fn landing_args(args: &ExperimentArgs, kind: Kind, i: u32) -> FlyArgs {
+    FlyArgs {
+        backend: vehicle::Kind::Sim,
+        marker: kind,
+        seed: args.seed + u64::from(i),
+        pad_yaw_deg: f64::from((18 * i) % 360),
+        start_distance_m: args.start_distance_m,
+        latency: args.latency,
+        wind_mps: 0.0,
+        ambiguity: args.ambiguity,
+        no_camera_attitude: args.no_camera_attitude,
+        commit_height_m: None,
+        camera_calibration: None,
+        config: None,
+        log: None,
+        json: false,
+    }
+}
+
+/// Runs the experiment, prints its table (or JSON) and writes `--out`.
+///
+/// # Errors
+/// Bad arguments (usage errors), or a landing, record or plot that failed.
+pub fn run(args: &ExperimentArgs) -> anyhow::Result<ExperimentReport> {
+    if args.landings == 0 {
+        return Err(UsageError("--landings must be at least 1".into()).into());
+    }
+    let jobs = match args.jobs {
+        Some(0) => return Err(UsageError("--jobs must be at least 1".into()).into()),
+        Some(n) => n,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let kinds = args.marker.kinds();
+    let work: Vec<(Kind, u32)> = kinds
+        .iter()
+        .flat_map(|&k| (0..args.landings).map(move |i| (k, i)))
+        .collect();
+    let results: Mutex<Vec<Option<anyhow::Result<Landing>>>> =
+        Mutex::new((0..work.len()).map(|_| None).collect());
+    let next = AtomicUsize::new(0);
+    let bar = indicatif::ProgressBar::new(work.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} landings {msg}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    std::thread::scope(|s| {
+        for _ in 0..jobs.min(work.len()) {
+            s.spawn(|| loop {
+                let n = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(kind, i)) = work.get(n) else { break };
+                let outcome = fly_recorded(&landing_args(args, kind, i), false)
+                    .map(|(report, records)| Landing { report, records })
+                    .with_context(|| format!("{kind} landing {}", i + 1));
+                bar.set_message(kind.name());
+                bar.inc(1);
+                results.lock().expect("no worker panicked holding the lock")[n] = Some(outcome);
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let mut landings: Vec<Landing> = Vec::with_capacity(work.len());
+    for r in results.into_inner().expect("workers finished") {
+        landings.push(r.expect("every job ran")?);
+    }
+
+    let per_system = args.landings as usize;
+    let mut systems = Vec::with_capacity(kinds.len());
+    for (k, kind) in kinds.iter().enumerate() {
+        let group = &landings[k * per_system..(k + 1) * per_system];
+        systems.push((kind.name(), summarise(*kind, group)));
+        if let Some(dir) = &args.out {
+            write_system(&dir.join(kind.name()), group)?;
+        }
+    }
+    let report = ExperimentReport {
+        latency: args.latency.name(),
+        landings_per_system: args.landings,
+        systems,
+    };
+    if let Some(dir) = &args.out {
+        let errors: Vec<(&str, Vec<f64>)> = kinds
+            .iter()
+            .enumerate()
+            .map(|(k, kind)| {
+                let group = &landings[k * per_system..(k + 1) * per_system];
+                (
+                    kind.name(),
+                    group
+                        .iter()
+                        .filter_map(|l| l.report.touchdown_error_m)
+                        .collect(),
+                )
+            })
+            .collect();
+        plots::touchdown_distribution_png(&errors, dir.join("touchdown_distribution.png"))?;
+        let json = serde_json::to_string_pretty(&json_value(&report))?;
+        std::fs::write(dir.join("results.json"), json)
+            .with_context(|| format!("writing {}", dir.display()))?;
+    }
+    Ok(report)
+}
+
+fn summarise(kind: Kind, group: &[Landing]) -> SystemResult {
+    let errors: Vec<f64> = group
+        .iter()
+        .filter_map(|l| l.report.touchdown_error_m)
+        .collect();
+    let times: Vec<f64> = group
+        .iter()
+        .filter_map(|l| l.report.time_to_land_s)
+        .collect();
+    let pooled: Vec<FrameRecord> = group
+        .iter()
+        .flat_map(|l| l.records.iter().cloned())
+        .collect();
+    let summary = RunSummary::from_records(&pooled);
+    SystemResult {
+        landings: group.len(),
+        on_pad: group.iter().filter(|l| l.report.on_pad).count(),
+        touchdown_error_m: match (
+            median(&errors),
+            percentile(&errors, 95.0),
+            errors.iter().copied().reduce(f64::max),
+        ) {
+            (Some(median), Some(p95), Some(max)) => Some(Spread { median, p95, max }),
+            _ => None,
+        },
+        wrong_candidate_rate: summary.wrong_candidate_rate,
+        discontinuity_rate: summary.discontinuity_rate,
+        detect_hz: summary.detect_hz,
+        time_to_land_s: median(&times).map(|median| Median { median }),
+        pad_losses: group.iter().map(|l| l.report.pad_losses).sum(),
+        paper: paper_figures(kind),
+    }
+}
+
+/// Per-landing CSV records, and the paper's figures for a representative landing (the one with
+/// the median touchdown error) and for the landing with the most orientation jumps.
+fn write_system(dir: &Path, group: &[Landing]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("--out: creating {}", dir.display()))?;
+    for (i, l) in group.iter().enumerate() {
+        let mut csv = CsvRecorder::create(dir.join(format!("landing-{:02}.csv", i + 1)))?;
+        for r in &l.records {
+            csv.write(r)?;
+        }
+        csv.finish()?;
+    }
+    let mut by_error: Vec<&Landing> = group
+        .iter()
+        .filter(|l| l.report.touchdown_error_m.is_some())
+        .collect();
+    by_error.sort_by(|a, b| {
+        a.report
+            .touchdown_error_m
+            .partial_cmp(&b.report.touchdown_error_m)
+            .expect("finite")
+    });
+    let representative = by_error
+        .get(by_error.len() / 2)
+        .copied()
+        .unwrap_or(&group[0]);
+    write_log(&dir.join("representative"), &representative.records)?;
+    let jumps = |l: &Landing| {
+        l.records
+            .iter()
+            .filter(|r| r.normal_jump == Some(true))
+            .count()
+    };
+    let jumpiest = group
+        .iter()
+        .max_by_key(|l| jumps(l))
+        .expect("at least one landing");
+    plots::discontinuities_png(&jumpiest.records, dir.join("most_discontinuities.png"))?;
+    Ok(())
+}
+
+/// The report as the JSON: per system, keyed by name.
+pub fn json_value(report: &ExperimentReport) -> serde_json::Value {
+    let mut systems = serde_json::Map::new();
+    for (name, r) in &report.systems {
+        systems.insert(
+            name.to_string(),
+            serde_json::to_value(r).expect("plain data serialises"),
+        );
+    }
+    serde_json::json!({
+        "latency": report.latency,
+        "landings_per_system": report.landings_per_system,
+        "systems": systems,
+    })
+}
+
+/// The results table, each system beside the paper's figures.
+pub fn table(report: &ExperimentReport) -> String {
+    let mut out = format!(
+        "{} landings per system, latency {}; ours / paper (paper: DJI Spark, Raspberry Pi 4)\n\n",
+        report.landings_per_system, report.latency
+    );
+    out.push_str(&format!(
+        "{:<16} {:>13} {:>24} {:>9} {:>15} {:>15} {:>10}\n",
+        "system",
+        "on pad",
+        "touchdown m med/p95/max",
+        "wrong",
+        "discontinuity",
+        "detect Hz",
+        "land s"
+    ));
+    let opt =
+        |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |x| format!("{x:.digits$}"));
+    for (name, r) in &report.systems {
+        let paper_pad = r
+            .paper
+            .map_or("-".into(), |p| format!("{}/20", p.on_pad_of_20));
+        let spread = r.touchdown_error_m.map_or("-".into(), |s| {
+            format!("{:.3}/{:.3}/{:.3}", s.median, s.p95, s.max)
+        });
+        out.push_str(&format!(
+            "{:<16} {:>13} {:>24} {:>9} {:>15} {:>15} {:>10}\n",
+            name,
+            format!("{}/{} | {}", r.on_pad, r.landings, paper_pad),
+            spread,
+            opt(r.wrong_candidate_rate, 3),
+            format!(
+                "{} | {}",
+                opt(r.discontinuity_rate, 3),
+                opt(r.paper.map(|p| p.discontinuity_rate), 3)
+            ),
+            format!(
+                "{} | {}",
+                opt(r.detect_hz, 1),
+                opt(r.paper.map(|p| p.detect_hz), 1)
+            ),
+            opt(r.time_to_land_s.map(|m| m.median), 1),
+        ));
+    }
+    out
+}
