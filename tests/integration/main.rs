@@ -1,6 +1,7 @@
 //! The one integration-test binary: one module per area.
 
 mod cli;
+mod experiment;
 mod landing;
 mod pad;
 
