@@ -178,3 +178,47 @@ fn whycode_multi_flies_every_phase_and_lands() {
     }
     assert!(r.on_pad, "{r:?}");
 }
+
+/// The nested 24h10 pad: its inner tags keep it tracked after the outer tag leaves the view, as
+/// the paper's did below 0.4 m.
+const NESTED_TRACKING_BELOW_M: f64 = 0.4;
+
+#[test]
+fn nested_24h10_pad_keeps_detecting_below_0_4_m() {
+    let (report, records) = fiducial_lander::cli::fly::fly_recorded(
+        &args(&[
+            "--marker",
+            "apriltag-24h10",
+            "--seed",
+            "2",
+            "--pad-yaw",
+            "18",
+        ]),
+        false,
+    )
+    .expect("flight runs");
+    assert!(report.on_pad, "{report:?}");
+    let low: Vec<_> = records
+        .iter()
+        .filter(|r| r.height_m < NESTED_TRACKING_BELOW_M && r.phase == "descent")
+        .collect();
+    assert!(
+        low.len() >= 5,
+        "only {} descent frames below {NESTED_TRACKING_BELOW_M} m",
+        low.len()
+    );
+    assert!(
+        low.iter().all(|r| r.detected),
+        "the pad was lost below {NESTED_TRACKING_BELOW_M} m"
+    );
+    assert!(
+        low.iter().any(|r| r.markers >= 2),
+        "inner tags take part in the pose"
+    );
+    let lowest = records
+        .iter()
+        .filter(|r| r.detected)
+        .map(|r| r.height_m)
+        .fold(f64::INFINITY, f64::min);
+    assert!(lowest < 0.25, "lowest detection at {lowest} m");
+}
