@@ -309,10 +309,19 @@ projection_matrix:
         VALID.replacen(from, to, 1)
     }
 
+    /// The error as the CLI prints it: the message, then each cause.
     fn error(text: &str) -> String {
         match parse(text, "cam.yaml") {
             Ok(m) => panic!("accepted {m:?}"),
-            Err(e) => e.to_string(),
+            Err(e) => {
+                let mut text = e.to_string();
+                let mut cause = std::error::Error::source(&e);
+                while let Some(c) = cause {
+                    text = format!("{text}: {c}");
+                    cause = c.source();
+                }
+                text
+            }
         }
     }
 
