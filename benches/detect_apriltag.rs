@@ -3,32 +3,15 @@
 //! at about 45 deg of tilt), `.../close` (0.3 m above a nested pad, looking down) and `.../empty`
 //! (floor only).
 
+mod scene;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use fiducial_lander::camera::CameraModel;
 use fiducial_lander::fiducial::{self, Kind};
-use fiducial_lander::pad::{Pad, PadConfig, PadPlacement};
-use fiducial_lander::sim::render::{look_at, RenderOptions, Renderer};
-use fiducial_lander::types::{Frame, Timestamp};
+use fiducial_lander::pad::{Pad, PadConfig};
+use fiducial_lander::sim::render::{RenderOptions, Renderer};
 use nalgebra::Point3;
-use rand::rngs::StdRng;
-use rand::SeedableRng;
-
-fn frame_of(renderer: &mut Renderer, pad: &Pad, eye: Point3<f64>, target: Point3<f64>) -> Frame {
-    let mut rng = StdRng::seed_from_u64(1);
-    let mut image = image::GrayImage::new(1, 1);
-    renderer.render(
-        &look_at(&eye, &target),
-        pad,
-        &PadPlacement::default(),
-        &mut rng,
-        &mut image,
-    );
-    Frame {
-        seq: 1,
-        capture_time: Timestamp::ZERO,
-        image,
-    }
-}
+use scene::frame_of;
 
 fn detect(c: &mut Criterion) {
     let camera = CameraModel::spark();

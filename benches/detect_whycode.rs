@@ -3,28 +3,16 @@
 //! per variant. Ids `detect/<kind>/960x720/full` and `.../track`, plus `.../empty` for a full
 //! search of a frame with no pad in view.
 
+mod scene;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use fiducial_lander::camera::CameraModel;
 use fiducial_lander::fiducial::whycode::{WhycodeDetector, BUNDLE_ID};
 use fiducial_lander::fiducial::{Detector, Kind};
-use fiducial_lander::pad::{Pad, PadConfig, PadPlacement};
-use fiducial_lander::sim::render::{look_at, RenderOptions, Renderer};
-use fiducial_lander::types::{Frame, Timestamp};
+use fiducial_lander::pad::{Pad, PadConfig};
+use fiducial_lander::sim::render::{RenderOptions, Renderer};
 use nalgebra::Point3;
-use rand::rngs::StdRng;
-use rand::SeedableRng;
-
-fn frame_of(renderer: &mut Renderer, pad: &Pad, eye: Point3<f64>, target: Point3<f64>) -> Frame {
-    let mut rng = StdRng::seed_from_u64(1);
-    let mut image = image::GrayImage::new(1, 1);
-    let pose = look_at(&eye, &target);
-    renderer.render(&pose, pad, &PadPlacement::default(), &mut rng, &mut image);
-    Frame {
-        seq: 1,
-        capture_time: Timestamp::ZERO,
-        image,
-    }
-}
+use scene::frame_of;
 
 fn detect(c: &mut Criterion) {
     let camera = CameraModel::spark();
