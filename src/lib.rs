@@ -14,6 +14,7 @@
 
 pub mod camera;
 pub mod cli;
+pub mod clock;
 pub mod control;
 pub mod fiducial;
 pub mod pad;

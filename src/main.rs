@@ -27,7 +27,9 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            if e.chain().any(|c| {
+            if let Some(cli::Interrupted(signal)) = e.downcast_ref() {
+                ExitCode::from(cli::signals::exit_code(*signal))
+            } else if e.chain().any(|c| {
                 matches!(
                     c.downcast_ref::<VehicleError>(),
                     Some(VehicleError::Refused { .. })

@@ -46,6 +46,5 @@ pub fn vehicle_state(status: FlightStatus, height_m: f64) -> VehicleState {
         heading_rad: 0.0,
         gimbal_tilt_rad: None,
         level_from_cam: None,
-        accepts_commands: true,
     }
 }

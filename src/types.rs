@@ -161,7 +161,8 @@ pub enum FlightStatus {
     Landed,
 }
 
-/// The latest telemetry. Backends validate it at their edge: no NaN leaves a backend.
+/// One telemetry sample, stamped on the run clock. Backends validate it at their edge; the loop
+/// checks again and skips a sample with a non-finite number.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleState {
     /// When this telemetry was current.
@@ -180,6 +181,18 @@ pub struct VehicleState {
     /// The camera's attitude relative to the level frame (`level_from_cam`, optical frame to
     /// east/north/up turned with the heading); `None` when unknown.
     pub level_from_cam: Option<UnitQuaternion<f64>>,
-    /// False when a pilot or failsafe has taken control away from us: command nothing.
-    pub accepts_commands: bool,
+}
+
+impl VehicleState {
+    /// True when every number in it is finite (the loop skips a sample that is not).
+    pub fn is_finite(&self) -> bool {
+        let attitude_ok = self
+            .level_from_cam
+            .is_none_or(|q| q.coords.iter().all(|c| c.is_finite()));
+        self.height_m.is_finite()
+            && self.velocity_enu_mps.iter().all(|v| v.is_finite())
+            && self.heading_rad.is_finite()
+            && self.gimbal_tilt_rad.is_none_or(f64::is_finite)
+            && attitude_ok
+    }
 }

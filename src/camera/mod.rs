@@ -8,19 +8,33 @@ pub mod calib;
 use nalgebra::{Point2, Vector3};
 use thiserror::Error;
 
-use crate::types::Frame;
+use crate::types::{Frame, Timestamp};
 
-/// A stream of timestamped frames.
+/// A stream of timestamped frames. Capture times are on the run's clock (the one the loop and
+/// the vehicle are given), so the loop can tell how old a frame is.
 pub trait FrameSource {
     /// The model of the camera that takes the frames.
     fn camera(&self) -> &CameraModel;
-    /// The newest frame; older queued frames are dropped. `Ok(None)` at the end of the stream.
+    /// Waits until a frame arrives or the run clock reaches `deadline`, whichever comes first.
+    /// A frame is the newest one; older queued frames are dropped. A source whose deadline has
+    /// already passed answers at once.
     ///
     /// # Errors
     /// When the source is gone or a frame cannot be read.
-    fn next_frame(&mut self) -> Result<Option<Frame>, CameraError>;
+    fn next_frame(&mut self, deadline: Timestamp) -> Result<FramePoll, CameraError>;
     /// Gives a processed frame's buffer back for reuse; sources that cannot reuse drop it.
     fn recycle(&mut self, _frame: Frame) {}
+}
+
+/// What a frame source had by the deadline.
+#[derive(Debug)]
+pub enum FramePoll {
+    /// A new frame.
+    Frame(Frame),
+    /// No new frame yet; the stream goes on.
+    NotYet,
+    /// The stream has ended; no frame will come.
+    Ended,
 }
 
 /// Why a frame source failed.

@@ -8,12 +8,24 @@ use serde::Deserialize;
 
 use crate::control::profile::ControlConfig;
 use crate::fiducial::Kind;
+use crate::runner::LoopConfig;
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct FileConfig {
     #[serde(default)]
     control: ControlConfig,
+    #[serde(default, rename = "loop")]
+    timing: LoopConfig,
+}
+
+/// The validated settings: the controller's and the loop's.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Settings {
+    /// The phase controller.
+    pub control: ControlConfig,
+    /// The loop's tick rate and stale-input rules.
+    pub timing: LoopConfig,
 }
 
 /// The landing-commit height for each marker, metres: as low as its pad stays detectable with
@@ -35,13 +47,13 @@ pub fn default_commit_height_m(kind: Kind) -> f64 {
 ///
 /// # Errors
 /// An unreadable or malformed file, an unknown key, or a value out of range (named).
-pub fn control_config(
+pub fn settings(
     file: Option<&Path>,
     marker: Kind,
     commit_height_m: Option<f64>,
-) -> anyhow::Result<ControlConfig> {
-    let (mut cfg, explicit_commit) = match file {
-        None => (ControlConfig::default(), false),
+) -> anyhow::Result<Settings> {
+    let (parsed, explicit_commit) = match file {
+        None => (FileConfig::default(), false),
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
@@ -52,18 +64,22 @@ pub fn control_config(
                 .and_then(|c| c.get("commit_height_m"))
                 .is_some();
             let parsed: FileConfig = toml::from_str(&text).map_err(usage)?;
-            (parsed.control, explicit)
+            (parsed, explicit)
         }
     };
+    let mut cfg = parsed.control;
     if !explicit_commit {
         cfg.commit_height_m = default_commit_height_m(marker);
     }
     if let Some(h) = commit_height_m {
         cfg.commit_height_m = h;
     }
-    if let Err(e) = cfg.validate() {
+    if let Err(e) = cfg.validate().and_then(|()| parsed.timing.validate()) {
         let where_ = file.map_or_else(|| "flags".to_string(), |p| p.display().to_string());
         return Err(super::UsageError(format!("{where_}: {e}")).into());
     }
-    Ok(cfg)
+    Ok(Settings {
+        control: cfg,
+        timing: parsed.timing,
+    })
 }

@@ -109,6 +109,11 @@ struct Landing {
     records: Vec<FrameRecord>,
 }
 
+fn signalled(interrupt: Option<&AtomicUsize>) -> Option<i32> {
+    let signal = interrupt?.load(Ordering::Relaxed);
+    (signal != 0).then_some(signal as i32)
+}
+
 fn landing_args(args: &ExperimentArgs, kind: Kind, i: u32) -> FlyArgs {
     FlyArgs {
         backend: vehicle::Kind::Sim,
@@ -132,7 +137,10 @@ fn landing_args(args: &ExperimentArgs, kind: Kind, i: u32) -> FlyArgs {
 ///
 /// # Errors
 /// Bad arguments (usage errors), or a landing, record or plot that failed.
-pub fn run(args: &ExperimentArgs) -> anyhow::Result<ExperimentReport> {
+pub fn run(
+    args: &ExperimentArgs,
+    interrupt: Option<&AtomicUsize>,
+) -> anyhow::Result<ExperimentReport> {
     if args.landings == 0 {
         return Err(UsageError("--landings must be at least 1".into()).into());
     }
@@ -160,9 +168,12 @@ pub fn run(args: &ExperimentArgs) -> anyhow::Result<ExperimentReport> {
     std::thread::scope(|s| {
         for _ in 0..jobs.min(work.len()) {
             s.spawn(|| loop {
+                if signalled(interrupt).is_some() {
+                    break;
+                }
                 let n = next.fetch_add(1, Ordering::Relaxed);
                 let Some(&(kind, i)) = work.get(n) else { break };
-                let outcome = fly_recorded(&landing_args(args, kind, i), false)
+                let outcome = fly_recorded(&landing_args(args, kind, i), false, interrupt)
                     .map(|(report, records)| Landing { report, records })
                     .with_context(|| format!("{kind} landing {}", i + 1));
                 bar.set_message(kind.name());
@@ -172,6 +183,9 @@ pub fn run(args: &ExperimentArgs) -> anyhow::Result<ExperimentReport> {
         }
     });
     bar.finish_and_clear();
+    if let Some(signal) = signalled(interrupt) {
+        return Err(super::Interrupted(signal).into());
+    }
     let mut landings: Vec<Landing> = Vec::with_capacity(work.len());
     for r in results.into_inner().expect("workers finished") {
         landings.push(r.expect("every job ran")?);

@@ -2,6 +2,7 @@
 
 use std::io::IsTerminal;
 use std::path::Path;
+use std::sync::atomic::AtomicUsize;
 use std::time::Instant;
 
 use anyhow::Context;
@@ -12,15 +13,15 @@ use super::args::FlyArgs;
 use super::config;
 use crate::camera::{calib, CameraModel};
 use crate::fiducial;
+use crate::pad::Pad;
 use crate::pose::level_pad::PoseConfig;
 use crate::record::csv::CsvRecorder;
 use crate::record::metrics::RunSummary;
 use crate::record::{plots, FrameRecord};
-use crate::runner::{self, Clock, RunConfig, StopReason, TruthSource};
-use crate::sim::devices::{FrameTruth, Sim};
+use crate::runner::{self, Hooks, Parts, RunConfig, StopReason};
 use crate::sim::scenario::Scenario;
 use crate::sim::world::Wind;
-use crate::types::Timestamp;
+use crate::vehicle::{self, RigOptions};
 
 /// The outcome of one flight, as `--json` prints it.
 #[derive(Debug, Clone, Serialize)]
@@ -71,19 +72,6 @@ pub struct FlyReport {
     pub sim_speed: f64,
 }
 
-struct SimClock<'a>(&'a Sim);
-impl Clock for SimClock<'_> {
-    fn now(&self) -> Timestamp {
-        self.0.now()
-    }
-}
-struct SimTruth<'a>(&'a Sim);
-impl TruthSource for SimTruth<'_> {
-    fn frame_truth(&self, seq: u64) -> Option<FrameTruth> {
-        self.0.frame_truth(seq)
-    }
-}
-
 /// The scenario the flags describe.
 pub fn scenario(args: &FlyArgs) -> Scenario {
     let mut s = Scenario::paper(args.marker, args.seed);
@@ -105,26 +93,27 @@ pub fn scenario(args: &FlyArgs) -> Scenario {
 ///
 /// # Errors
 /// Bad flags or files (named), or a failure of the detector or the simulated vehicle.
-pub fn fly(args: &FlyArgs) -> anyhow::Result<FlyReport> {
+pub fn fly(args: &FlyArgs, interrupt: Option<&AtomicUsize>) -> anyhow::Result<FlyReport> {
     let show_progress = std::io::stderr().is_terminal() && !args.json;
-    let (report, records) = fly_recorded(args, show_progress)?;
+    let (report, records) = fly_recorded(args, show_progress, interrupt)?;
     if let Some(dir) = &args.log {
         write_log(dir, &records)?;
     }
     Ok(report)
 }
 
-/// Flies one landing and returns its report with the per-frame records; `show_progress` draws a
-/// one-line progress indicator on stderr. `--log` is left to the caller.
+/// Flies one landing and returns its report with the per-tick records; `show_progress` draws a
+/// one-line progress indicator on stderr; a signal number stored in `interrupt` stops the run.
+/// `--log` is left to the caller.
 ///
 /// # Errors
 /// As [`fly`].
 pub fn fly_recorded(
     args: &FlyArgs,
     show_progress: bool,
+    interrupt: Option<&AtomicUsize>,
 ) -> anyhow::Result<(FlyReport, Vec<FrameRecord>)> {
-    let control =
-        config::control_config(args.config.as_deref(), args.marker, args.commit_height_m)?;
+    let settings = config::settings(args.config.as_deref(), args.marker, args.commit_height_m)?;
     let camera = match &args.camera_calibration {
         Some(path) => {
             // The calibration error names the file and the field; the context marks it as usage.
@@ -133,9 +122,13 @@ pub fn fly_recorded(
         None => CameraModel::spark(),
     };
     let scenario = scenario(args);
-    let sim = Sim::new(&scenario, camera.clone()).context("building the simulation")?;
-    let markers = sim.markers();
-    let mut detector = fiducial::build(args.marker, &camera, &markers)
+    let markers = Pad::new(args.marker, &scenario.pad)
+        .context("drawing the pad")?
+        .markers()
+        .to_vec();
+    let options = RigOptions { camera, scenario };
+    let mut rig = vehicle::build(args.backend, &options)?;
+    let mut detector = fiducial::build(args.marker, rig.source.camera(), &markers)
         .with_context(|| format!("building the {} detector", args.marker))?;
     let run_config = RunConfig {
         pose: PoseConfig {
@@ -145,11 +138,10 @@ pub fn fly_recorded(
                 .then_some(fiducial::whycode::BUNDLE_ID),
             ..PoseConfig::default()
         },
-        control,
+        control: settings.control,
+        timing: settings.timing,
         ..RunConfig::default()
     };
-    let mut source = sim.frame_source();
-    let mut vehicle = sim.vehicle();
     let mut progress = |r: &FrameRecord| {
         if show_progress && r.seq % 10 == 0 {
             eprint!(
@@ -165,24 +157,27 @@ pub fn fly_recorded(
         seed = args.seed,
         "flight starts"
     );
-    let outcome = runner::run(
-        &mut source,
-        detector.as_mut(),
-        &mut vehicle,
-        &SimClock(&sim),
-        Some(&SimTruth(&sim)),
-        &markers,
-        &run_config,
-        &mut progress,
-    )?;
+    let parts = Parts {
+        clock: rig.clock.as_ref(),
+        source: rig.source.as_mut(),
+        detector: detector.as_mut(),
+        vehicle: rig.vehicle.as_mut(),
+        truth: rig.truth.as_deref(),
+    };
+    let hooks = Hooks {
+        interrupt,
+        progress: &mut progress,
+    };
+    let outcome = runner::run(parts, &markers, &run_config, hooks);
     if show_progress {
         eprintln!();
     }
+    let outcome = outcome?;
     let wall_s = wall.elapsed().as_secs_f64();
-    let touchdown = sim.touchdown();
+    let touchdown = rig.truth.as_ref().and_then(|t| t.touchdown());
     let summary = RunSummary::from_records(&outcome.records);
     let mut phase_durations_s = serde_json::Map::new();
-    for (name, d) in outcome.phase_durations_s() {
+    for (name, d) in summary.phase_durations_s.iter() {
         phase_durations_s.insert(name.to_string(), serde_json::json!(d));
     }
     let end_s = outcome.end_time.as_secs_f64();

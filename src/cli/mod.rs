@@ -6,10 +6,13 @@ pub mod config;
 pub mod experiment;
 pub mod fly;
 pub mod pad;
+pub mod signals;
 
 use std::process::ExitCode;
 
 use args::{Cli, CommandArgs};
+
+use crate::runner::StopReason;
 
 /// Exit code: the flight did not end on the pad.
 pub const EXIT_NOT_ON_PAD: u8 = 1;
@@ -17,8 +20,20 @@ pub const EXIT_NOT_ON_PAD: u8 = 1;
 pub const EXIT_USAGE: u8 = 2;
 /// Exit code: the vehicle refused an operation.
 pub const EXIT_VEHICLE_REFUSED: u8 = 3;
-/// Exit code: an internal or I/O failure.
+/// Exit code: an internal or I/O failure, or inputs (frames, telemetry) that stayed away.
 pub const EXIT_FAILURE: u8 = 4;
+/// Exit code: a pilot or failsafe took control away from us.
+pub const EXIT_CONTROL_TAKEN: u8 = 5;
+
+/// The exit code of a flight that ended without an error.
+pub fn fly_exit_code(report: &fly::FlyReport) -> u8 {
+    match report.stop {
+        StopReason::Interrupted(signal) => signals::exit_code(signal),
+        StopReason::ControlTakenAway => EXIT_CONTROL_TAKEN,
+        _ if report.on_pad => 0,
+        _ => EXIT_NOT_ON_PAD,
+    }
+}
 
 /// Runs the parsed command line.
 ///
@@ -27,19 +42,17 @@ pub const EXIT_FAILURE: u8 = 4;
 pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
     match &cli.command {
         CommandArgs::Fly(a) => {
-            let report = fly::fly(a)?;
+            let interrupt = signals::install()?;
+            let report = fly::fly(a, Some(&interrupt))?;
             eprintln!("{}", fly::summary_line(&report));
             if a.json {
                 println!("{}", serde_json::to_string(&report)?);
             }
-            Ok(if report.on_pad {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(EXIT_NOT_ON_PAD)
-            })
+            Ok(ExitCode::from(fly_exit_code(&report)))
         }
         CommandArgs::Experiment(a) => {
-            let report = experiment::run(a)?;
+            let interrupt = signals::install()?;
+            let report = experiment::run(a, Some(&interrupt))?;
             if a.json {
                 println!(
                     "{}",
@@ -56,6 +69,11 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
         }
     }
 }
+
+/// A signal (its number) stopped the command before it finished; every flight was stopped.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted by signal {0}: every flight was stopped, no results were written")]
+pub struct Interrupted(pub i32);
 
 /// A configuration or argument problem (exit code 2), as opposed to a failure while running.
 #[derive(Debug, thiserror::Error)]

@@ -13,6 +13,7 @@
 //! and the phase is a `&'static str` taken from [`phase_names`] so that writing a row never
 //! allocates.
 
+pub mod build;
 pub mod csv;
 pub mod metrics;
 mod plot_text;

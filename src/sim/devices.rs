@@ -1,10 +1,12 @@
-//! The simulator as the pipeline sees it: a [`FrameSource`], a [`Vehicle`], a clock and the ground
-//! truth, all views of one shared simulated world advanced by the simulated clock.
+//! The simulator as the pipeline sees it: a [`FrameSource`], the vehicle's controls and
+//! telemetry, a clock and the ground truth, all views of one shared simulated world advanced by
+//! the simulated clock. (`vehicle::sim` wraps the controls as a `Vehicle`.)
 //!
-//! Time advances only when the runner asks for the next frame: the world is stepped to that
-//! frame's delivery time, rendering each frame at its capture time on the way. Every frame goes
-//! through the renderer and, in the runner, the real detector: nothing here hands the pipeline
-//! the true pose. The truth is only for the records and the metrics.
+//! Time advances only when the runner waits for the next frame: the world is stepped to that
+//! frame's delivery time or to the runner's deadline, whichever is first, rendering each frame
+//! at its capture time and sampling telemetry at its rate on the way. Every frame goes through
+//! the renderer and, in the runner, the real detector: nothing here hands the pipeline the true
+//! pose. The truth is only for the records and the metrics.
 
 use std::cell::RefCell;
 use std::collections::VecDeque;
@@ -15,7 +17,8 @@ use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
-use crate::camera::{CameraError, CameraModel, FrameSource};
+use crate::camera::{CameraError, CameraModel, FramePoll, FrameSource};
+use crate::clock::Clock;
 use crate::pad::{Pad, PadPlacement};
 use crate::pose::frames::{level_from_world, wrap_pi};
 use crate::sim::link::Link;
@@ -23,7 +26,14 @@ use crate::sim::render::Renderer;
 use crate::sim::scenario::Scenario;
 use crate::sim::world::World;
 use crate::types::{Command, FlightStatus, Frame, Timestamp, VehicleState};
-use crate::vehicle::{Vehicle, VehicleError};
+
+/// What a simulator knows and a real vehicle does not: the truth, for records and metrics.
+pub trait TruthSource {
+    /// The truth at frame `seq`'s capture, while it is kept (the last few seconds of frames).
+    fn frame_truth(&self, seq: u64) -> Option<FrameTruth>;
+    /// The touchdown, once it happened.
+    fn touchdown(&self) -> Option<Touchdown>;
+}
 
 /// What really was, when a frame was captured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,6 +73,9 @@ struct SimState {
     dt_s: f64,
     max_time_s: f64,
     next_capture_s: f64,
+    telemetry_period_s: f64,
+    next_telemetry_s: f64,
+    telemetry: Vec<VehicleState>,
     seq: u64,
     queue: VecDeque<Pending>,
     pool: Vec<image::GrayImage>,
@@ -104,6 +117,12 @@ impl Sim {
                 scenario.start_distance_m
             )));
         }
+        if !(scenario.telemetry_rate_hz.is_finite() && scenario.telemetry_rate_hz > 0.0) {
+            return Err(SimError::Invalid(format!(
+                "telemetry rate {} Hz must be positive",
+                scenario.telemetry_rate_hz
+            )));
+        }
         if !scenario.pad_yaw_deg.is_finite() {
             return Err(SimError::Invalid("pad yaw must be finite".into()));
         }
@@ -141,6 +160,9 @@ impl Sim {
                 dt_s: scenario.physics_dt_s,
                 max_time_s: scenario.max_time_s,
                 next_capture_s: 0.0,
+                telemetry_period_s: 1.0 / scenario.telemetry_rate_hz,
+                next_telemetry_s: 0.0,
+                telemetry: Vec::with_capacity(64),
                 seq: 0,
                 queue: VecDeque::new(),
                 pool: Vec::new(),
@@ -164,18 +186,62 @@ impl Sim {
         }
     }
 
-    /// The vehicle view.
-    pub fn vehicle(&self) -> SimVehicle {
-        SimVehicle { sim: self.clone() }
-    }
-
     /// The simulated time now.
     pub fn now(&self) -> Timestamp {
         Timestamp::from_secs_f64(self.state.borrow().time_s)
     }
 
-    /// The truth at frame `seq`'s capture (kept for the last few seconds of frames).
-    pub fn frame_truth(&self, seq: u64) -> Option<FrameTruth> {
+    /// The pad's markers, as the detector needs them.
+    pub fn markers(&self) -> Vec<crate::fiducial::MarkerSpec> {
+        self.state.borrow().pad.markers().to_vec()
+    }
+
+    /// Moves the telemetry sampled since the last call into `out`, oldest first.
+    pub fn drain_telemetry(&self, out: &mut Vec<VehicleState>) {
+        out.append(&mut self.state.borrow_mut().telemetry);
+    }
+
+    /// The command in force from now on (ignored unless flying).
+    pub fn set_command(&self, cmd: Command) {
+        self.state.borrow_mut().world.set_command(cmd);
+    }
+
+    /// Starts the automatic takeoff; `Err` with the drone's status when it cannot.
+    ///
+    /// # Errors
+    /// When the drone is not on the ground.
+    pub fn start_takeoff(&self, height_m: f64) -> Result<(), FlightStatus> {
+        let mut s = self.state.borrow_mut();
+        if s.world.start_takeoff(height_m) {
+            Ok(())
+        } else {
+            Err(s.world.drone.status)
+        }
+    }
+
+    /// Starts the automatic landing (the command is cleared first).
+    ///
+    /// # Errors
+    /// When the drone is not airborne.
+    pub fn start_landing(&self) -> Result<(), FlightStatus> {
+        let mut s = self.state.borrow_mut();
+        s.world.set_command(Command::NEUTRAL);
+        if s.world.start_landing() {
+            Ok(())
+        } else {
+            Err(s.world.drone.status)
+        }
+    }
+}
+
+impl Clock for Sim {
+    fn now(&self) -> Timestamp {
+        Sim::now(self)
+    }
+}
+
+impl TruthSource for Sim {
+    fn frame_truth(&self, seq: u64) -> Option<FrameTruth> {
         self.state
             .borrow()
             .truths
@@ -185,26 +251,21 @@ impl Sim {
             .map(|(_, t)| *t)
     }
 
-    /// The touchdown, once it happened.
-    pub fn touchdown(&self) -> Option<Touchdown> {
+    fn touchdown(&self) -> Option<Touchdown> {
         self.state.borrow().touchdown
-    }
-
-    /// The pad's markers, as the detector needs them.
-    pub fn markers(&self) -> Vec<crate::fiducial::MarkerSpec> {
-        self.state.borrow().pad.markers().to_vec()
-    }
-
-    /// The drone's true state.
-    pub fn drone(&self) -> crate::sim::world::DroneState {
-        self.state.borrow().world.drone
     }
 }
 
 impl SimState {
     fn advance_to(&mut self, t_s: f64) {
         while self.time_s < t_s - 1e-12 {
-            let dt = self.dt_s.min(t_s - self.time_s);
+            if self.time_s >= self.next_telemetry_s - 1e-12 {
+                self.sample_telemetry();
+            }
+            let dt = self
+                .dt_s
+                .min(t_s - self.time_s)
+                .min((self.next_telemetry_s - self.time_s).max(1e-9));
             let before = self.world.drone.status;
             self.world.step(dt, &mut self.rng_world);
             self.time_s += dt;
@@ -212,6 +273,31 @@ impl SimState {
                 self.touchdown = Some(self.judge_touchdown());
             }
         }
+    }
+
+    /// One telemetry sample of the drone now, with noisy velocity.
+    fn sample_telemetry(&mut self) {
+        let d = self.world.drone;
+        let noise = Vector3::from_fn(|_, _| self.velocity_noise.sample(&mut self.rng_sensor));
+        self.telemetry.push(VehicleState {
+            time: Timestamp::from_secs_f64(self.time_s),
+            status: d.status,
+            height_m: d.position_m.z,
+            velocity_enu_mps: d.velocity_mps + noise,
+            heading_rad: d.heading_rad,
+            gimbal_tilt_rad: Some(d.gimbal_tilt_rad),
+            level_from_cam: Some(self.world.level_from_cam()),
+        });
+        // Nobody polling (a stalled loop) must not grow memory without bound.
+        if self.telemetry.len() > 4096 {
+            self.telemetry.drain(..2048);
+        }
+        self.next_telemetry_s += self.telemetry_period_s;
+    }
+
+    fn ended(&self) -> bool {
+        let landed_for = self.touchdown.map(|t| self.time_s - t.time_s);
+        self.time_s >= self.max_time_s || landed_for.is_some_and(|d| d > 1.0)
     }
 
     fn judge_touchdown(&self) -> Touchdown {
@@ -287,14 +373,24 @@ impl FrameSource for SimCamera {
         self.sim.state.borrow_mut().pool.push(frame.image);
     }
 
-    fn next_frame(&mut self) -> Result<Option<Frame>, CameraError> {
+    fn next_frame(&mut self, deadline: Timestamp) -> Result<FramePoll, CameraError> {
         let mut s = self.sim.state.borrow_mut();
+        let deadline_s = deadline.as_secs_f64().min(s.max_time_s);
         loop {
-            let landed_for = s.touchdown.map(|t| s.time_s - t.time_s);
-            if s.time_s >= s.max_time_s || landed_for.is_some_and(|d| d > 1.0) {
-                return Ok(None);
+            if s.ended() {
+                return Ok(FramePoll::Ended);
             }
             let due = s.queue.front().map(|p| p.deliver_s);
+            let next_event_s = due.unwrap_or(f64::INFINITY).min(s.next_capture_s);
+            if next_event_s > deadline_s {
+                let until = deadline_s.max(s.time_s);
+                s.advance_to(until);
+                return Ok(if s.ended() {
+                    FramePoll::Ended
+                } else {
+                    FramePoll::NotYet
+                });
+            }
             match due {
                 Some(at) if at <= s.next_capture_s => {
                     s.advance_to(at);
@@ -307,7 +403,7 @@ impl FrameSource for SimCamera {
                         );
                         s.pool.push(older.frame.image);
                     }
-                    return Ok(Some(newest.frame));
+                    return Ok(FramePoll::Frame(newest.frame));
                 }
                 _ => {
                     let at = s.next_capture_s;
@@ -316,73 +412,5 @@ impl FrameSource for SimCamera {
                 }
             }
         }
-    }
-}
-
-/// The simulated vehicle: the world's drone, with noisy velocity telemetry.
-pub struct SimVehicle {
-    sim: Sim,
-}
-
-impl Vehicle for SimVehicle {
-    fn state(&mut self) -> Result<VehicleState, VehicleError> {
-        let mut guard = self.sim.state.borrow_mut();
-        let s = &mut *guard;
-        let d = s.world.drone;
-        let noise = Vector3::from_fn(|_, _| s.velocity_noise.sample(&mut s.rng_sensor));
-        Ok(VehicleState {
-            time: Timestamp::from_secs_f64(s.time_s),
-            status: d.status,
-            height_m: d.position_m.z,
-            velocity_enu_mps: d.velocity_mps + noise,
-            heading_rad: d.heading_rad,
-            gimbal_tilt_rad: Some(d.gimbal_tilt_rad),
-            level_from_cam: Some(s.world.level_from_cam()),
-            accepts_commands: true,
-        })
-    }
-
-    fn send(&mut self, cmd: &Command) -> Result<(), VehicleError> {
-        if !cmd.is_finite() {
-            return Err(VehicleError::InvalidCommand(*cmd));
-        }
-        self.sim.state.borrow_mut().world.set_command(*cmd);
-        Ok(())
-    }
-
-    fn takeoff(&mut self, height_m: f64) -> Result<(), VehicleError> {
-        let mut s = self.sim.state.borrow_mut();
-        if s.world.start_takeoff(height_m) {
-            Ok(())
-        } else {
-            Err(VehicleError::Refused {
-                vehicle: "sim".into(),
-                what: "takeoff",
-                reason: format!("drone is {:?}", s.world.drone.status),
-            })
-        }
-    }
-
-    fn commit_landing(&mut self) -> Result<(), VehicleError> {
-        let mut s = self.sim.state.borrow_mut();
-        s.world.set_command(Command::NEUTRAL);
-        if s.world.start_landing() {
-            Ok(())
-        } else {
-            Err(VehicleError::Refused {
-                vehicle: "sim".into(),
-                what: "landing",
-                reason: format!("drone is {:?}", s.world.drone.status),
-            })
-        }
-    }
-
-    fn stop(&mut self) -> Result<(), VehicleError> {
-        self.sim
-            .state
-            .borrow_mut()
-            .world
-            .set_command(Command::NEUTRAL);
-        Ok(())
     }
 }

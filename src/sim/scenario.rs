@@ -30,6 +30,9 @@ pub struct Scenario {
     pub render: RenderOptions,
     /// Standard deviation of the reported velocity's noise, m/s.
     pub velocity_noise_sd_mps: f64,
+    /// How often the vehicle reports its state, Hz (an autopilot's ATTITUDE stream; the loop
+    /// uses every sample).
+    pub telemetry_rate_hz: f64,
     /// The run ends after this much simulated time, seconds.
     pub max_time_s: f64,
     /// Physics step, seconds.
@@ -50,6 +53,7 @@ impl Scenario {
             wind: Wind::default(),
             render: RenderOptions::default(),
             velocity_noise_sd_mps: 0.01,
+            telemetry_rate_hz: 50.0,
             max_time_s: 300.0,
             physics_dt_s: 0.005,
         }

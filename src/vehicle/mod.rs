@@ -1,20 +1,33 @@
 //! Vehicles: the one narrow interface every backend implements (the simulator now; the DJI app
-//! link and MAVLink autopilots plug in here without touching the controller).
+//! link and MAVLink autopilots plug in here without touching the controller), and the registry
+//! that builds a backend's rig (clock, frames, vehicle) from its [`Kind`].
 //!
 //! Backends convert [`Command`]'s physical units to their own at their edge and validate
-//! telemetry there: no NaN and no protocol message leaves a backend.
+//! telemetry there: no protocol message leaves a backend. Telemetry and events are handed over
+//! in batches, everything received since the last poll, so the loop sees every sample (a
+//! MAVLink autopilot sends attitude at 50 Hz or more) and every late refusal.
+
+pub mod sim;
 
 use thiserror::Error;
 
+use crate::camera::{CameraModel, FrameSource};
+use crate::clock::Clock;
+use crate::sim::devices::TruthSource;
+use crate::sim::scenario::Scenario;
 use crate::types::{Command, PadObservation, VehicleState};
 
-/// A drone we can command.
+/// A drone we can command. Every method returns at once; a backend that needs a reader thread
+/// or an async runtime owns it privately and hands over snapshots.
 pub trait Vehicle {
-    /// The latest telemetry; never blocks.
+    /// The backend and its peer, for logs and errors ("sim", "mavlink udpin:0.0.0.0:14540").
+    fn name(&self) -> &str;
+    /// Appends everything received since the last poll to `inbox`: telemetry samples (stamped on
+    /// the run clock, oldest first) and events.
     ///
     /// # Errors
-    /// When the link is gone or telemetry is invalid.
-    fn state(&mut self) -> Result<VehicleState, VehicleError>;
+    /// When the link is gone.
+    fn poll(&mut self, inbox: &mut Inbox) -> Result<(), VehicleError>;
     /// Sends a velocity / rate command.
     ///
     /// # Errors
@@ -37,11 +50,55 @@ pub trait Vehicle {
     /// # Errors
     /// When the vehicle refuses the landing mode.
     fn commit_landing(&mut self) -> Result<(), VehicleError>;
-    /// Neutral outputs: hover, gimbal still. Safe to call at any time, repeatedly.
+    /// Neutral outputs: hover, gimbal still. Safe to call at any time, repeatedly. A backend
+    /// whose vehicle is no longer ours (a pilot switched modes) sends nothing.
     ///
     /// # Errors
     /// When the link is gone.
     fn stop(&mut self) -> Result<(), VehicleError>;
+}
+
+/// What a vehicle tells the loop besides telemetry.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VehicleEvent {
+    /// A pilot or a failsafe took control away from us (for example a mode change): command
+    /// nothing more.
+    ControlTaken {
+        /// What happened, in the vehicle's words (the new mode).
+        by: String,
+    },
+    /// An operation was refused after it was sent (a negative COMMAND_ACK).
+    Refused {
+        /// The operation.
+        what: &'static str,
+        /// What the vehicle reported.
+        reason: String,
+    },
+    /// The link to the vehicle is gone.
+    LinkLost {
+        /// What happened.
+        reason: String,
+    },
+    /// Something the vehicle said that a user should see (a STATUSTEXT); logged, not acted on.
+    Notice(String),
+}
+
+/// Telemetry and events received since the last poll. The loop empties it every tick, so its
+/// buffers are allocated once.
+#[derive(Debug, Default)]
+pub struct Inbox {
+    /// Telemetry samples, oldest first.
+    pub states: Vec<VehicleState>,
+    /// Events, in the order they happened.
+    pub events: Vec<VehicleEvent>,
+}
+
+impl Inbox {
+    /// Empties both lists, keeping their buffers.
+    pub fn clear(&mut self) {
+        self.states.clear();
+        self.events.clear();
+    }
 }
 
 /// Why a vehicle operation failed.
@@ -86,5 +143,44 @@ impl Kind {
         match self {
             Kind::Sim => "sim",
         }
+    }
+}
+
+/// What a run flies with: one clock shared by the frames, the vehicle and the loop.
+pub struct Rig {
+    /// The run clock.
+    pub clock: Box<dyn Clock>,
+    /// Where frames come from.
+    pub source: Box<dyn FrameSource>,
+    /// What is commanded.
+    pub vehicle: Box<dyn Vehicle>,
+    /// The truth, where the backend knows it (the simulator).
+    pub truth: Option<Box<dyn TruthSource>>,
+}
+
+/// Everything a backend may be built from; each backend reads its own part.
+#[derive(Debug, Clone)]
+pub struct RigOptions {
+    /// The camera model (the calibration, or the simulated camera).
+    pub camera: CameraModel,
+    /// The simulated world (`--backend sim`).
+    pub scenario: Scenario,
+}
+
+/// Why a rig could not be built.
+#[derive(Debug, Error)]
+pub enum BuildError {
+    /// The simulation's setup is invalid.
+    #[error("building the simulation")]
+    Sim(#[source] crate::sim::devices::SimError),
+}
+
+/// Builds the rig of backend `kind`: the registry. A new backend is one module and one line.
+///
+/// # Errors
+/// When the backend's options are invalid or its peer cannot be reached.
+pub fn build(kind: Kind, options: &RigOptions) -> Result<Rig, BuildError> {
+    match kind {
+        Kind::Sim => sim::rig(options),
     }
 }

@@ -34,7 +34,7 @@ fn fly_all(sets: Vec<Vec<String>>) -> Vec<FlyReport> {
                         .iter()
                         .map(|a| {
                             let a: Vec<&str> = a.iter().map(String::as_str).collect();
-                            fly(&args(&a)).expect("flight runs")
+                            fly(&args(&a), None).expect("flight runs")
                         })
                         .collect::<Vec<_>>()
                 })
@@ -154,14 +154,17 @@ fn whycode_ellipse_sweep_lands_nine_of_ten() {
 
 #[test]
 fn whycode_multi_flies_every_phase_and_lands() {
-    let r = fly(&args(&[
-        "--marker",
-        "whycode-multi",
-        "--seed",
-        "4",
-        "--pad-yaw",
-        "54",
-    ]))
+    let r = fly(
+        &args(&[
+            "--marker",
+            "whycode-multi",
+            "--seed",
+            "4",
+            "--pad-yaw",
+            "54",
+        ]),
+        None,
+    )
     .expect("flight runs");
     for p in [
         "search",
@@ -195,6 +198,7 @@ fn nested_24h10_pad_keeps_detecting_below_0_4_m() {
             "18",
         ]),
         false,
+        None,
     )
     .expect("flight runs");
     assert!(report.on_pad, "{report:?}");

@@ -4,6 +4,7 @@ mod cli;
 mod experiment;
 mod landing;
 mod pad;
+mod run_loop;
 
 /// The release binary under test.
 pub fn binary() -> std::process::Command {
