@@ -83,3 +83,29 @@ pub fn settings(
         timing: parsed.timing,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_loop_table_is_read_and_checked() {
+        let dir = crate::test_support::TempDir::new("loop-config");
+        let path = dir.file("s.toml");
+        std::fs::write(
+            &path,
+            "[loop]\ncontrol_rate_hz = 50.0\nframe_timeout_s = 0.3\n",
+        )
+        .expect("write");
+        let s = settings(Some(&path), Kind::AprilTag48h12, None).expect("valid");
+        assert_eq!(s.timing.control_rate_hz, 50.0);
+        assert_eq!(s.timing.frame_timeout_s, 0.3);
+        assert_eq!(
+            s.timing.telemetry_fail_s,
+            LoopConfig::default().telemetry_fail_s
+        );
+        std::fs::write(&path, "[loop]\nframe_timeout = 0.3\n").expect("write");
+        let err = settings(Some(&path), Kind::AprilTag48h12, None).expect_err("typo");
+        assert!(format!("{err:#}").contains("frame_timeout"), "{err:#}");
+    }
+}

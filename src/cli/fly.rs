@@ -233,9 +233,20 @@ pub fn summary_line(r: &FlyReport) -> String {
             r.time_to_land_s.unwrap_or(0.0)
         ),
         (false, Some(e)) => format!("landed OFF the pad: {:.3} m from its centre", e),
-        _ => format!(
-            "did not land: the run ended in {} ({:?})",
-            r.final_phase, r.stop
-        ),
+        _ => match r.stop {
+            StopReason::Interrupted(signal) => format!(
+                "interrupted by signal {signal} in {}: neutral outputs sent, the vehicle holds",
+                r.final_phase
+            ),
+            StopReason::ControlTakenAway => format!(
+                "control was taken away in {}: nothing more was commanded",
+                r.final_phase
+            ),
+            StopReason::StreamEnded => format!(
+                "did not land: the frames ended in {} (the simulator gives up after its time limit)",
+                r.final_phase
+            ),
+            StopReason::Landed => format!("landed in {} without touchdown data", r.final_phase),
+        },
     }
 }

@@ -104,6 +104,13 @@ impl PhaseController {
         &self.config
     }
 
+    /// The loop held still without stepping (stale inputs): the dwell conditions were not
+    /// watched meanwhile, so they start over.
+    pub fn skipped_step(&mut self) {
+        self.align_dwell.reset();
+        self.yaw_dwell.reset();
+    }
+
     fn enter(&mut self, now: Timestamp, next: Phase) {
         if next == self.phase {
             return;

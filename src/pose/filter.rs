@@ -74,11 +74,6 @@ impl MotionHistory {
         }
     }
 
-    /// The newest sample.
-    pub fn latest(&self) -> Option<&MotionSample> {
-        self.samples.back()
-    }
-
     /// The pose at `t`, interpolated between samples; extrapolated with the velocity past the
     /// newest one; clamped to the oldest. `None` before any telemetry.
     pub fn at(&self, t: Timestamp) -> Option<MotionSample> {

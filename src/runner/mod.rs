@@ -365,6 +365,7 @@ impl Loop {
         self.tracked = self.tracker.predict(now, &self.motion);
         self.last_sent = Command::NEUTRAL;
         let (Some(state), None) = (self.latest, hold) else {
+            self.controller.skipped_step();
             if flies_on_commands(phase) {
                 io.vehicle
                     .send(&Command::NEUTRAL)

@@ -75,3 +75,60 @@ fn a_broken_calibration_file_is_named() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("cam.yaml"));
 }
+
+#[test]
+fn sigterm_in_flight_stops_the_run_with_exit_143() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let mut child = binary()
+        .args(["fly", "--json"])
+        .stderr(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("runs");
+    let stderr = child.stderr.take().expect("piped");
+    let mut lines = BufReader::new(stderr).lines();
+    // Wait for the search (the drone is flying on our commands), then ask it to stop.
+    let mut seen = Vec::new();
+    for line in lines.by_ref() {
+        let line = line.expect("utf-8 log line");
+        let searching = line.contains("phase change") && line.contains("search");
+        seen.push(line);
+        if searching {
+            break;
+        }
+    }
+    assert!(
+        seen.last().is_some_and(|l| l.contains("search")),
+        "never searched: {seen:?}"
+    );
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    let code = child.wait().expect("exits").code();
+    assert_eq!(code, Some(143), "{rest:?}");
+    assert!(
+        rest.iter().any(|l| l.contains("interrupted")),
+        "the log says why: {rest:?}"
+    );
+}
+
+#[test]
+fn a_loop_limit_out_of_range_is_refused_naming_the_field() {
+    let dir = std::env::temp_dir().join(format!("fl-loop-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("loop.toml");
+    std::fs::write(&path, "[loop]\nframe_timeout_s = -1.0\n").expect("write");
+    let out = binary()
+        .args(["fly", "--config"])
+        .arg(&path)
+        .output()
+        .expect("runs");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("loop.frame_timeout_s"), "{err}");
+}
