@@ -146,7 +146,9 @@ pub fn fly_recorded(
         if show_progress && r.seq % 10 == 0 {
             eprint!(
                 "\r  t = {:6.1} s  {:<15} height {:4.2} m  ",
-                r.time_s, r.phase, r.height_m
+                r.time_s,
+                r.phase.name(),
+                r.height_m
             );
         }
     };
@@ -178,7 +180,7 @@ pub fn fly_recorded(
     let summary = RunSummary::from_records(&outcome.records);
     let mut phase_durations_s = serde_json::Map::new();
     for (name, d) in summary.phase_durations_s.iter() {
-        phase_durations_s.insert(name.to_string(), serde_json::json!(d));
+        phase_durations_s.insert(name.name().to_string(), serde_json::json!(d));
     }
     let end_s = outcome.end_time.as_secs_f64();
     let report = FlyReport {

@@ -99,11 +99,6 @@ impl PhaseController {
         self.counters
     }
 
-    /// The configuration in force.
-    pub fn config(&self) -> &ControlConfig {
-        &self.config
-    }
-
     /// The loop held still without stepping (stale inputs): the dwell conditions were not
     /// watched meanwhile, so they start over.
     pub fn skipped_step(&mut self) {

@@ -1,16 +1,24 @@
 //! The phases (method.md §2) and their transition guards, each a named pure function.
+//!
+//! [`Phase`] is the one table of phases: its order ([`Phase::ALL`]) is the landing's order, and
+//! its names ([`Phase::name`], and the same snake_case names through serde) are the ones records,
+//! logs and JSON use. The records and plots take phases from here rather than keeping their own
+//! strings.
 
 use std::time::Duration;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::types::{FlightStatus, Timestamp, VehicleState};
 
 /// The landing sequence's phases, in order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
-    /// The backend's own automatic takeoff; outputs neutral.
+    /// The backend's own automatic takeoff; outputs neutral. A run starts here.
+    #[default]
     Takeoff,
     /// Spin in place while the gimbal sweeps its tilt.
     Search,
@@ -38,7 +46,13 @@ impl Phase {
         Phase::Landed,
     ];
 
-    /// The name used in records, logs and JSON.
+    /// The position of this phase in [`Phase::ALL`] (the landing's order).
+    pub fn index(self) -> usize {
+        // The variants are declared in `ALL`'s order; a test holds the two together.
+        self as usize
+    }
+
+    /// The name used in records, logs and JSON: the same as serde's (a test holds them equal).
     pub fn name(self) -> &'static str {
         match self {
             Phase::Takeoff => "takeoff",
@@ -49,11 +63,6 @@ impl Phase {
             Phase::LandingCommit => "landing_commit",
             Phase::Landed => "landed",
         }
-    }
-
-    /// Phases in which the pad must stay in view.
-    pub fn tracks_pad(self) -> bool {
-        matches!(self, Phase::Approach | Phase::YawAlign | Phase::Descent)
     }
 }
 
@@ -122,6 +131,32 @@ mod tests {
 
     fn state(status: FlightStatus, height_m: f64) -> VehicleState {
         crate::test_support::vehicle_state(status, height_m)
+    }
+
+    #[test]
+    fn the_phase_table_is_in_order_and_names_match_serde() {
+        let names: Vec<&str> = Phase::ALL.iter().map(|p| p.name()).collect();
+        assert_eq!(
+            names,
+            [
+                "takeoff",
+                "search",
+                "approach",
+                "yaw_align",
+                "descent",
+                "landing_commit",
+                "landed"
+            ]
+        );
+        for (i, p) in Phase::ALL.iter().enumerate() {
+            assert_eq!(p.index(), i, "{p:?}");
+            let json = serde_json::to_value(p).expect("serialises");
+            assert_eq!(json, p.name(), "{p:?}");
+            let back: Phase = serde_json::from_value(json).expect("deserialises");
+            assert_eq!(back, *p);
+        }
+        assert!(serde_json::from_str::<Phase>("\"Search\"").is_err());
+        assert_eq!(Phase::default(), Phase::Takeoff);
     }
 
     #[test]

@@ -72,7 +72,7 @@ impl RecordBuilder {
     pub fn push(&mut self, t: &TickFacts) -> &FrameRecord {
         let mut rec = FrameRecord {
             time_s: t.now.as_secs_f64(),
-            phase: t.phase.name(),
+            phase: t.phase,
             cmd_forward_mps: t.sent.forward_mps,
             cmd_right_mps: t.sent.right_mps,
             cmd_up_mps: t.sent.up_mps,

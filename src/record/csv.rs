@@ -16,7 +16,8 @@ use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use super::{phase_from_str, phase_index, FrameRecord};
+use super::FrameRecord;
+use crate::control::phase::Phase;
 
 /// Decimals written for every `f64` cell. At 6 a value reads back within 5e-7 of what was
 /// written: 1 us on the clocks, 1 um on positions, far below anything measured.
@@ -42,16 +43,6 @@ pub enum RecordError {
         /// The I/O error.
         #[source]
         source: io::Error,
-    },
-    /// A record to be written has a phase that is not one of the seven phase names.
-    #[error("{path}: record seq {seq} has phase \"{phase}\", which is not a phase name", path = .path.display())]
-    InvalidPhase {
-        /// The file.
-        path: PathBuf,
-        /// The record's sequence number.
-        seq: u64,
-        /// The offending phase string.
-        phase: String,
     },
     /// The file has no header line.
     #[error("{path}: empty file, expected a header line", path = .path.display())]
@@ -175,14 +166,14 @@ impl Cell for bool {
     }
 }
 
-impl Cell for &'static str {
+impl Cell for Phase {
     const EXPECTED: &'static str =
         "a phase (takeoff, search, approach, yaw_align, descent, landing_commit, landed)";
     fn write_cell<W: Write>(&self, w: &mut W) -> io::Result<()> {
-        w.write_all(self.as_bytes())
+        w.write_all(self.name().as_bytes())
     }
     fn parse_cell(s: &str) -> Option<Self> {
-        phase_from_str(s)
+        Phase::ALL.into_iter().find(|p| p.name() == s)
     }
 }
 
@@ -299,17 +290,8 @@ impl CsvRecorder {
     /// Appends one record. Allocates nothing (the buffer was sized on creation).
     ///
     /// # Errors
-    /// [`RecordError::InvalidPhase`] when `record.phase` is not one of
-    /// [`phase_names`](super::phase_names) (nothing is written);
     /// [`RecordError::Write`] when the file cannot be written.
     pub fn write(&mut self, record: &FrameRecord) -> Result<(), RecordError> {
-        if phase_index(record.phase).is_none() {
-            return Err(RecordError::InvalidPhase {
-                path: self.path.clone(),
-                seq: record.seq,
-                phase: record.phase.to_string(),
-            });
-        }
         write_row(&mut self.out, record).map_err(|source| RecordError::Write {
             path: self.path.clone(),
             source,
@@ -412,7 +394,6 @@ fn check_header(path: &Path, header: &str) -> Result<(), RecordError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::phase_names;
     use crate::test_support::TempDir;
 
     /// A value written with [`FLOAT_DECIMALS`] decimals reads back within half the last digit.
@@ -429,7 +410,7 @@ mod tests {
                     time_s: t + 0.123_456_7,
                     seq: i * 1_000_000_007,
                     capture_time_s: t,
-                    phase: phase_names()[(i as usize) % 7],
+                    phase: Phase::ALL[(i as usize) % 7],
                     detected,
                     markers: (i % 5) as u32,
                     target_east_m: some(-1.5 + t),
@@ -579,20 +560,17 @@ mod tests {
         let dir = TempDir::new("phases");
         let path = dir.file("p.csv");
         let mut rec = CsvRecorder::create(&path).expect("create");
-        for p in phase_names() {
+        for phase in Phase::ALL {
             rec.write(&FrameRecord {
-                phase: p,
+                phase,
                 ..FrameRecord::default()
             })
             .expect("write");
         }
         rec.finish().expect("finish");
         let read = read_records(&path).expect("read");
-        assert_eq!(read.len(), phase_names().len());
-        for (r, p) in read.iter().zip(phase_names()) {
-            let phase: &'static str = r.phase;
-            assert_eq!(phase, *p);
-        }
+        let phases: Vec<Phase> = read.iter().map(|r| r.phase).collect();
+        assert_eq!(phases, Phase::ALL);
     }
 
     #[test]
@@ -612,23 +590,6 @@ mod tests {
         assert!(read[0].detect_ms.is_nan());
         assert_eq!(read[0].latency_s, f64::INFINITY);
         assert_eq!(read[0].u, Some(f64::NEG_INFINITY));
-    }
-
-    #[test]
-    fn writing_an_unknown_phase_is_refused() {
-        let dir = TempDir::new("badphase");
-        let path = dir.file("b.csv");
-        let mut rec = CsvRecorder::create(&path).expect("create");
-        let err = rec
-            .write(&FrameRecord {
-                phase: "hover",
-                seq: 7,
-                ..FrameRecord::default()
-            })
-            .expect_err("hover is not a phase");
-        let msg = err.to_string();
-        assert!(msg.contains("b.csv") && msg.contains("hover") && msg.contains("seq 7"));
-        assert_eq!(rec.rows(), 0);
     }
 
     fn header() -> String {

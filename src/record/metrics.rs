@@ -12,7 +12,8 @@
 
 use serde::ser::{Serialize, SerializeMap, Serializer};
 
-use super::{phase_index, phase_names, phase_spans, FrameRecord, PHASE_SEARCH};
+use super::{phase_spans, FrameRecord};
+use crate::control::phase::Phase;
 
 /// The arithmetic mean of the non-NaN values, or `None` when there are none.
 pub fn mean(values: &[f64]) -> Option<f64> {
@@ -63,16 +64,16 @@ pub fn percentile(values: &[f64], p: f64) -> Option<f64> {
     }
 }
 
-/// Seconds spent in each phase, in the order of [`phase_names`]; only phases that were entered
-/// appear. Serialises as a JSON object in that order.
+/// Seconds spent in each phase, in the order of [`Phase::ALL`]; only phases that were entered
+/// appear. Serialises as a JSON object keyed by phase name, in that order.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct PhaseDurations {
-    entries: Vec<(&'static str, f64)>,
+    entries: Vec<(Phase, f64)>,
 }
 
 impl PhaseDurations {
     /// Seconds in `phase` (summed over every visit), or `None` when it was never entered.
-    pub fn get(&self, phase: &str) -> Option<f64> {
+    pub fn get(&self, phase: Phase) -> Option<f64> {
         self.entries
             .iter()
             .find(|(p, _)| *p == phase)
@@ -80,7 +81,7 @@ impl PhaseDurations {
     }
 
     /// `(phase, seconds)` pairs in phase order.
-    pub fn iter(&self) -> impl Iterator<Item = (&'static str, f64)> + '_ {
+    pub fn iter(&self) -> impl Iterator<Item = (Phase, f64)> + '_ {
         self.entries.iter().copied()
     }
 
@@ -99,7 +100,7 @@ impl Serialize for PhaseDurations {
     fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         let mut map = serializer.serialize_map(Some(self.entries.len()))?;
         for (p, s) in &self.entries {
-            map.serialize_entry(p, s)?;
+            map.serialize_entry(p.name(), s)?;
         }
         map.end()
     }
@@ -165,17 +166,15 @@ impl RunSummary {
         let latency_s: Vec<f64> = records.iter().map(|r| r.latency_s).collect();
 
         let spans = phase_spans(records);
-        let searches = spans.iter().filter(|s| s.phase == PHASE_SEARCH).count();
-        let mut seconds = [None::<f64>; 7];
+        let searches = spans.iter().filter(|s| s.phase == Phase::Search).count();
+        let mut seconds = [None::<f64>; Phase::ALL.len()];
         for span in &spans {
-            if let Some(i) = phase_index(span.phase) {
-                *seconds[i].get_or_insert(0.0) += span.end_s - span.start_s;
-            }
+            *seconds[span.phase.index()].get_or_insert(0.0) += span.end_s - span.start_s;
         }
-        let entries = phase_names()
-            .iter()
+        let entries = Phase::ALL
+            .into_iter()
             .zip(seconds)
-            .filter_map(|(p, s)| s.map(|s| (*p, s)))
+            .filter_map(|(p, s)| s.map(|s| (p, s)))
             .collect();
 
         RunSummary {
@@ -211,7 +210,6 @@ fn ratio(num: usize, den: usize) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::{PHASE_APPROACH, PHASE_DESCENT, PHASE_LANDED, PHASE_TAKEOFF};
 
     /// Sums of a few decimal fractions: only rounding error.
     const FLOAT_TOL: f64 = 1e-12;
@@ -248,7 +246,7 @@ mod tests {
         assert!(close(std_dev(&[1.0, 3.0, 5.0]), 2.0));
     }
 
-    fn rec(time_s: f64, phase: &'static str) -> FrameRecord {
+    fn rec(time_s: f64, phase: Phase) -> FrameRecord {
         FrameRecord {
             time_s,
             phase,
@@ -256,12 +254,7 @@ mod tests {
         }
     }
 
-    fn det(
-        time_s: f64,
-        phase: &'static str,
-        wrong: Option<bool>,
-        jump: Option<bool>,
-    ) -> FrameRecord {
+    fn det(time_s: f64, phase: Phase, wrong: Option<bool>, jump: Option<bool>) -> FrameRecord {
         FrameRecord {
             detected: true,
             markers: 1,
@@ -274,17 +267,17 @@ mod tests {
     #[test]
     fn summary_of_hand_made_records() {
         let mut records = vec![
-            rec(0.0, PHASE_TAKEOFF),
-            rec(1.0, PHASE_TAKEOFF),
-            rec(2.0, PHASE_SEARCH),
-            rec(3.0, PHASE_SEARCH),
-            det(4.0, PHASE_APPROACH, Some(false), None),
-            det(5.0, PHASE_APPROACH, Some(true), Some(true)),
-            det(6.0, PHASE_APPROACH, None, Some(false)),
-            rec(7.0, PHASE_SEARCH),
-            det(8.0, PHASE_DESCENT, Some(false), Some(false)),
-            det(9.0, PHASE_DESCENT, Some(false), Some(false)),
-            rec(10.0, PHASE_LANDED),
+            rec(0.0, Phase::Takeoff),
+            rec(1.0, Phase::Takeoff),
+            rec(2.0, Phase::Search),
+            rec(3.0, Phase::Search),
+            det(4.0, Phase::Approach, Some(false), None),
+            det(5.0, Phase::Approach, Some(true), Some(true)),
+            det(6.0, Phase::Approach, None, Some(false)),
+            rec(7.0, Phase::Search),
+            det(8.0, Phase::Descent, Some(false), Some(false)),
+            det(9.0, Phase::Descent, Some(false), Some(false)),
+            rec(10.0, Phase::Landed),
         ];
         // Detection times 10, 20, ..., 110 ms: mean 60 -> 16.67 Hz, median 60.
         for (i, r) in records.iter_mut().enumerate() {
@@ -314,15 +307,15 @@ mod tests {
         assert_eq!(
             phases,
             vec![
-                (PHASE_TAKEOFF, 2.0),
-                (PHASE_SEARCH, 3.0),
-                (PHASE_APPROACH, 3.0),
-                (PHASE_DESCENT, 2.0),
-                (PHASE_LANDED, 0.0),
+                (Phase::Takeoff, 2.0),
+                (Phase::Search, 3.0),
+                (Phase::Approach, 3.0),
+                (Phase::Descent, 2.0),
+                (Phase::Landed, 0.0),
             ]
         );
-        assert_eq!(s.phase_durations_s.get(PHASE_SEARCH), Some(3.0));
-        assert_eq!(s.phase_durations_s.get("yaw_align"), None);
+        assert_eq!(s.phase_durations_s.get(Phase::Search), Some(3.0));
+        assert_eq!(s.phase_durations_s.get(Phase::YawAlign), None);
         let total: f64 = s.phase_durations_s.iter().map(|(_, d)| d).sum();
         assert!(
             (total - s.duration_s).abs() < FLOAT_TOL,
@@ -342,8 +335,8 @@ mod tests {
 
         // Detections on a real vehicle: no truth, so no wrong-candidate rate.
         let s = RunSummary::from_records(&[
-            det(0.0, PHASE_APPROACH, None, None),
-            det(0.5, PHASE_APPROACH, None, Some(true)),
+            det(0.0, Phase::Approach, None, None),
+            det(0.5, Phase::Approach, None, Some(true)),
         ]);
         assert_eq!(s.wrong_candidate_rate, None);
         assert_eq!(s.discontinuity_rate, Some(1.0));
@@ -354,9 +347,9 @@ mod tests {
     #[test]
     fn summary_serialises_phases_as_an_ordered_object() {
         let s = RunSummary::from_records(&[
-            rec(0.0, PHASE_TAKEOFF),
-            rec(1.5, PHASE_SEARCH),
-            rec(2.0, PHASE_SEARCH),
+            rec(0.0, Phase::Takeoff),
+            rec(1.5, Phase::Search),
+            rec(2.0, Phase::Search),
         ]);
         let json = serde_json::to_value(&s).expect("serialises");
         assert_eq!(json["phase_durations_s"]["takeoff"], 1.5);

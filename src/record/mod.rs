@@ -2,16 +2,15 @@
 //! ([`csv`]), summarised into run metrics ([`metrics`]) and drawn as the paper's figures
 //! ([`plots`]).
 //!
-//! This module owns the record's columns (their names carry their units), the seven phase
-//! strings ([`phase_names`]) and the file formats. It refuses to compute anything the records
-//! cannot show: the number of pad losses, for example, is counted by the controller, and the
-//! landing outcome is decided by the experiment from the simulator's geometry.
+//! This module owns the record's columns (their names carry their units) and the file formats.
+//! The phase names are not its own: a record holds a [`Phase`], whose table lives in
+//! `control::phase`. It refuses to compute anything the records cannot show: the number of pad
+//! losses, for example, is counted by the controller, and the landing outcome is decided by the
+//! experiment from the simulator's geometry.
 //!
 //! The design decision a reader would question: the plots read records, never live pipeline
 //! state, so a saved CSV can be plotted again exactly as the run that wrote it. The records are
-//! therefore flat SI scalars with `Option` for "not measured in this frame" (an empty CSV cell),
-//! and the phase is a `&'static str` taken from [`phase_names`] so that writing a row never
-//! allocates.
+//! therefore flat SI scalars with `Option` for "not measured in this frame" (an empty CSV cell).
 
 pub mod build;
 pub mod csv;
@@ -21,52 +20,12 @@ pub mod plots;
 
 pub use self::csv::{read_records, CsvRecorder, RecordError, COLUMNS};
 pub use self::metrics::{mean, median, percentile, std_dev, RunSummary};
+use crate::control::phase::Phase;
+
 pub use self::plots::{
     control_outputs_png, discontinuities_png, touchdown_distribution_png, trajectory_png, uv_png,
     PlotError,
 };
-
-/// Phase string: the backend's automatic takeoff.
-pub const PHASE_TAKEOFF: &str = "takeoff";
-/// Phase string: spinning in place with the gimbal sweeping, looking for the pad.
-pub const PHASE_SEARCH: &str = "search";
-/// Phase string: closing the planar distance to the pad at constant altitude.
-pub const PHASE_APPROACH: &str = "approach";
-/// Phase string: turning in place to match the pad's yaw.
-pub const PHASE_YAW_ALIGN: &str = "yaw_align";
-/// Phase string: descending over the pad with horizontal correction.
-pub const PHASE_DESCENT: &str = "descent";
-/// Phase string: the backend lands by itself.
-pub const PHASE_LANDING_COMMIT: &str = "landing_commit";
-/// Phase string: touched down, motors off.
-pub const PHASE_LANDED: &str = "landed";
-
-static PHASES: [&str; 7] = [
-    PHASE_TAKEOFF,
-    PHASE_SEARCH,
-    PHASE_APPROACH,
-    PHASE_YAW_ALIGN,
-    PHASE_DESCENT,
-    PHASE_LANDING_COMMIT,
-    PHASE_LANDED,
-];
-
-/// The seven phase strings, in the order a landing passes through them (method.md §2).
-///
-/// The controller uses the same strings; plots colour phases by their index here.
-pub fn phase_names() -> &'static [&'static str] {
-    &PHASES
-}
-
-/// The phase constant equal to `name`, or `None` when `name` is not a phase.
-pub fn phase_from_str(name: &str) -> Option<&'static str> {
-    PHASES.iter().copied().find(|p| *p == name)
-}
-
-/// The index of `phase` in [`phase_names`], or `None` when it is not a phase.
-pub fn phase_index(phase: &str) -> Option<usize> {
-    PHASES.iter().position(|p| *p == phase)
-}
 
 /// One processed frame: what was detected, what the pose stage and the controller made of it,
 /// and (in the simulator) the truth.
@@ -82,8 +41,8 @@ pub struct FrameRecord {
     pub seq: u64,
     /// When the frame was captured, on the run clock (s).
     pub capture_time_s: f64,
-    /// The controller's phase after this frame: one of [`phase_names`].
-    pub phase: &'static str,
+    /// The controller's phase after this frame; written as its name (`yaw_align`).
+    pub phase: Phase,
     /// Whether the pad was detected in this frame.
     pub detected: bool,
     /// How many of the pad's markers were detected in this frame.
@@ -155,7 +114,7 @@ impl Default for FrameRecord {
             time_s: 0.0,
             seq: 0,
             capture_time_s: 0.0,
-            phase: PHASE_TAKEOFF,
+            phase: Phase::Takeoff,
             detected: false,
             markers: 0,
             target_east_m: None,
@@ -196,8 +155,8 @@ impl Default for FrameRecord {
 /// span ends at the last record), so the spans tile the run without gaps.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhaseSpan {
-    /// One of [`phase_names`].
-    pub phase: &'static str,
+    /// The phase.
+    pub phase: Phase,
     /// Time of the first record in this phase (s).
     pub start_s: f64,
     /// Time of the first record of the next phase, or of the last record (s).
@@ -232,36 +191,7 @@ pub fn phase_spans(records: &[FrameRecord]) -> Vec<PhaseSpan> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn phase_names_are_the_seven_in_order() {
-        assert_eq!(
-            phase_names(),
-            &[
-                "takeoff",
-                "search",
-                "approach",
-                "yaw_align",
-                "descent",
-                "landing_commit",
-                "landed"
-            ]
-        );
-    }
-
-    #[test]
-    fn phase_from_str_returns_the_constant_or_none() {
-        for (i, p) in phase_names().iter().enumerate() {
-            let owned = p.to_string();
-            let got: &'static str = phase_from_str(&owned).expect("every phase name parses");
-            assert_eq!(got, *p);
-            assert_eq!(phase_index(&owned), Some(i));
-        }
-        assert_eq!(phase_from_str("Search"), None);
-        assert_eq!(phase_from_str(""), None);
-        assert_eq!(phase_index("hover"), None);
-    }
-
-    fn at(time_s: f64, phase: &'static str) -> FrameRecord {
+    fn at(time_s: f64, phase: Phase) -> FrameRecord {
         FrameRecord {
             time_s,
             phase,
@@ -272,19 +202,19 @@ mod tests {
     #[test]
     fn phase_spans_tile_the_run() {
         let recs = [
-            at(0.0, PHASE_TAKEOFF),
-            at(1.0, PHASE_TAKEOFF),
-            at(2.0, PHASE_SEARCH),
-            at(3.0, PHASE_SEARCH),
-            at(4.0, PHASE_APPROACH),
-            at(5.0, PHASE_SEARCH),
+            at(0.0, Phase::Takeoff),
+            at(1.0, Phase::Takeoff),
+            at(2.0, Phase::Search),
+            at(3.0, Phase::Search),
+            at(4.0, Phase::Approach),
+            at(5.0, Phase::Search),
         ];
         let spans = phase_spans(&recs);
         let want = [
-            (PHASE_TAKEOFF, 0.0, 2.0),
-            (PHASE_SEARCH, 2.0, 4.0),
-            (PHASE_APPROACH, 4.0, 5.0),
-            (PHASE_SEARCH, 5.0, 5.0),
+            (Phase::Takeoff, 0.0, 2.0),
+            (Phase::Search, 2.0, 4.0),
+            (Phase::Approach, 4.0, 5.0),
+            (Phase::Search, 5.0, 5.0),
         ];
         assert_eq!(spans.len(), want.len());
         for (s, (p, a, b)) in spans.iter().zip(want) {

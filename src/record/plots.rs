@@ -22,7 +22,8 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{register_font, FontStyle};
 
 use super::plot_text::{fonts, Fonts, TextBackend};
-use super::{phase_index, phase_names, phase_spans, FrameRecord, PhaseSpan};
+use super::{phase_spans, FrameRecord, PhaseSpan};
+use crate::control::phase::Phase;
 
 /// Size of [`control_outputs_png`] figures (px).
 pub const CONTROL_OUTPUTS_SIZE_PX: (u32, u32) = (1400, 1500);
@@ -46,7 +47,7 @@ const LEGEND_ROW_H_PX: u32 = 40;
 /// bridged. The controller counts the pad as lost after 0.5 s without detection (method.md §2).
 const MAX_BRIDGED_GAP_S: f64 = 0.5;
 
-/// The light background colours of the seven phases, in [`phase_names`] order.
+/// The light background colours of the seven phases, in [`Phase::ALL`] order.
 const PHASE_COLOURS: [RGBColor; 7] = [
     RGBColor(228, 228, 228), // takeoff: grey
     RGBColor(255, 243, 150), // search: yellow
@@ -98,9 +99,9 @@ pub enum PlotError {
     },
 }
 
-/// The light colour a phase is shaded with; grey for a string that is not a phase.
-pub fn phase_colour(phase: &str) -> RGBColor {
-    phase_index(phase).map_or(RGBColor(240, 240, 240), |i| PHASE_COLOURS[i])
+/// The light colour a phase is shaded with.
+pub fn phase_colour(phase: Phase) -> RGBColor {
+    PHASE_COLOURS[phase.index()]
 }
 
 type DrawResult<T = ()> = Result<T, Box<dyn StdError>>;
@@ -284,8 +285,8 @@ fn time_range(records: &[FrameRecord]) -> Option<(f64, f64)> {
     })
 }
 
-fn pretty_phase(phase: &str) -> String {
-    phase.replace('_', " ")
+fn pretty_phase(phase: Phase) -> String {
+    phase.name().replace('_', " ")
 }
 
 /// The legend under a time figure's title: one row with a key of the series (when any series
@@ -299,9 +300,9 @@ fn draw_legend(area: &Area<'_>, keys: &[(&'static str, Look)], spans: &[PhaseSpa
     let left_mid = Pos::new(HPos::Left, VPos::Center);
     let phases: Vec<(String, Option<RGBColor>)> = std::iter::once(("phases:".to_string(), None))
         .chain(
-            phase_names()
-                .iter()
-                .filter(|p| spans.iter().any(|s| s.phase == **p))
+            Phase::ALL
+                .into_iter()
+                .filter(|p| spans.iter().any(|s| s.phase == *p))
                 .map(|p| (pretty_phase(p), Some(phase_colour(p)))),
         )
         .collect();
@@ -828,10 +829,6 @@ fn draw_touchdown(root: &Area<'_>, systems: &[(&str, Vec<f64>)]) -> DrawResult {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::{
-        PHASE_APPROACH, PHASE_DESCENT, PHASE_LANDED, PHASE_LANDING_COMMIT, PHASE_SEARCH,
-        PHASE_TAKEOFF, PHASE_YAW_ALIGN,
-    };
     use crate::test_support::TempDir;
 
     /// A synthetic landing: takeoff, search, approach, yaw align, descent, commit, landed, with
@@ -839,13 +836,13 @@ mod tests {
     pub(crate) fn synthetic_run() -> Vec<FrameRecord> {
         let dt = 1.0 / 7.0;
         let phase_at = |t: f64| match t {
-            t if t < 3.0 => PHASE_TAKEOFF,
-            t if t < 8.0 => PHASE_SEARCH,
-            t if t < 20.0 => PHASE_APPROACH,
-            t if t < 25.0 => PHASE_YAW_ALIGN,
-            t if t < 34.0 => PHASE_DESCENT,
-            t if t < 37.0 => PHASE_LANDING_COMMIT,
-            _ => PHASE_LANDED,
+            t if t < 3.0 => Phase::Takeoff,
+            t if t < 8.0 => Phase::Search,
+            t if t < 20.0 => Phase::Approach,
+            t if t < 25.0 => Phase::YawAlign,
+            t if t < 34.0 => Phase::Descent,
+            t if t < 37.0 => Phase::LandingCommit,
+            _ => Phase::Landed,
         };
         (0..280u64)
             .map(|i| {
@@ -890,23 +887,23 @@ mod tests {
                     normal_jump: detected.then_some(jump),
                     reprojection_rms_px: det(0.4),
                     other_rms_px: det(1.3),
-                    cmd_forward_mps: if phase == PHASE_APPROACH {
+                    cmd_forward_mps: if phase == Phase::Approach {
                         0.5 * north
                     } else {
                         0.0
                     },
-                    cmd_right_mps: if phase == PHASE_APPROACH {
+                    cmd_right_mps: if phase == Phase::Approach {
                         0.5 * east
                     } else {
                         0.0
                     },
-                    cmd_up_mps: if phase == PHASE_DESCENT { -0.15 } else { 0.0 },
+                    cmd_up_mps: if phase == Phase::Descent { -0.15 } else { 0.0 },
                     cmd_yaw_rate_dps: match phase {
-                        p if p == PHASE_SEARCH => -25.0,
-                        p if p == PHASE_YAW_ALIGN => 12.0 * (1.0 - (t - 20.0) / 5.0),
+                        Phase::Search => -25.0,
+                        Phase::YawAlign => 12.0 * (1.0 - (t - 20.0) / 5.0),
                         _ => 0.0,
                     },
-                    cmd_gimbal_tilt_rate_dps: if phase == PHASE_SEARCH {
+                    cmd_gimbal_tilt_rate_dps: if phase == Phase::Search {
                         if (t as u64 / 2).is_multiple_of(2) {
                             20.0
                         } else {
@@ -978,9 +975,9 @@ mod tests {
             plot(&records, &path).unwrap_or_else(|e| panic!("{name}: {e}"));
             let img = decode(&path);
             assert_eq!(img.dimensions(), size, "{name}");
-            for phase in [PHASE_SEARCH, PHASE_APPROACH, PHASE_DESCENT] {
+            for phase in [Phase::Search, Phase::Approach, Phase::Descent] {
                 let n = count_colour(&img, phase_colour(phase));
-                assert!(n > MIN_SHADED_PX, "{name}: {phase} shaded on only {n} px");
+                assert!(n > MIN_SHADED_PX, "{name}: {phase:?} shaded on only {n} px");
             }
             let dark = dark_pixels_in_top(&img, 50);
             assert!(dark > MIN_TITLE_DARK_PX, "{name}: title has {dark} dark px");
@@ -1085,7 +1082,11 @@ mod tests {
         let records: Vec<FrameRecord> = (0..20)
             .map(|i| FrameRecord {
                 time_s: i as f64 * 0.1,
-                phase: if i < 10 { PHASE_TAKEOFF } else { PHASE_SEARCH },
+                phase: if i < 10 {
+                    Phase::Takeoff
+                } else {
+                    Phase::Search
+                },
                 ..FrameRecord::default()
             })
             .collect();
@@ -1094,9 +1095,10 @@ mod tests {
         assert_eq!(decode(&path).dimensions(), TRAJECTORY_SIZE_PX);
         // A single record: a zero-length run still gets a time axis.
         uv_png(&records[..1], &path).expect("plot");
-        // Phase names outside the seven get the fallback colour, not a panic.
-        assert_eq!(phase_colour(PHASE_LANDED), PHASE_COLOURS[6]);
-        assert_eq!(phase_colour("hover"), RGBColor(240, 240, 240));
+        // Colours follow the phase table's order.
+        for (i, p) in Phase::ALL.into_iter().enumerate() {
+            assert_eq!(phase_colour(p), PHASE_COLOURS[i], "{p:?}");
+        }
     }
 
     /// Writes the example figures of a synthetic run, re-plotted from its saved CSV, to

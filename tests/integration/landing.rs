@@ -4,6 +4,7 @@
 use clap::Parser;
 use fiducial_lander::cli::args::{Cli, CommandArgs, FlyArgs};
 use fiducial_lander::cli::fly::{fly, FlyReport};
+use fiducial_lander::control::phase::Phase;
 
 use crate::binary;
 
@@ -204,7 +205,7 @@ fn nested_24h10_pad_keeps_detecting_below_0_4_m() {
     assert!(report.on_pad, "{report:?}");
     let low: Vec<_> = records
         .iter()
-        .filter(|r| r.height_m < NESTED_TRACKING_BELOW_M && r.phase == "descent")
+        .filter(|r| r.height_m < NESTED_TRACKING_BELOW_M && r.phase == Phase::Descent)
         .collect();
     assert!(
         low.len() >= 5,

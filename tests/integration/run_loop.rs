@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use fiducial_lander::camera::{CameraError, CameraModel, FramePoll, FrameSource};
 use fiducial_lander::clock::Clock;
+use fiducial_lander::control::phase::Phase;
 use fiducial_lander::fiducial::{self, Detector, Kind, MarkerObservation};
 use fiducial_lander::record::FrameRecord;
 use fiducial_lander::runner::{
@@ -254,7 +255,7 @@ fn fly(script: Script) -> Flown {
     let interrupt = AtomicUsize::new(0);
     let mut progress = |r: &FrameRecord| {
         let mut s = h.borrow_mut();
-        if let (Some((after, len)), None, "approach") =
+        if let (Some((after, len)), None, Phase::Approach) =
             (s.script.stall_in_approach, s.stall, r.phase)
         {
             s.stall = Some((r.time_s + after, r.time_s + after + len));
