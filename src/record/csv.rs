@@ -1,27 +1,24 @@
-//! Writing [`FrameRecord`]s to CSV and reading them back.
+//! Writing [`FrameRecord`]s to CSV and reading them back, through the `csv` crate and
+//! `FrameRecord`'s serde derive.
 //!
-//! Owns the file format: a header of the field names ([`COLUMNS`]), then one row per record;
-//! numbers in fixed notation with [`FLOAT_DECIMALS`] decimals, booleans as `true`/`false`, the
-//! phase as its name, and `None` as an empty cell. It refuses quoting and any other dialect:
-//! no cell can contain a comma, so a reader that splits on commas is exact.
+//! Owns the file format: a header of the field names ([`columns`]), then one row per record.
+//! Numbers are written in their shortest exact form, so they read back bit for bit (`NaN`, `inf`
+//! and `-inf` included); booleans are `true`/`false`, the phase is its name, and `None` is an
+//! empty cell. Lines may end in `\n` or `\r\n`.
 //!
-//! The design decision a reader would question: the format is written by hand rather than
-//! through the `csv` crate. The format is fixed and has no strings to escape, and writing each
-//! cell with `write!` straight into the `BufWriter` keeps a row free of heap allocation. The
-//! column list exists once (the `with_fields!` macro below); writing destructures and reading
-//! constructs the whole struct, so a field added to [`FrameRecord`] and forgotten here is a
-//! compile error, not a silently missing column.
+//! The design decision a reader would question: reading demands exactly this header, in this
+//! order, although serde could match columns by name and skip unknown ones. A file with a
+//! renamed, missing or extra column was not written by this version; saying which column differs
+//! beats a record silently filled with defaults. Files are written in place, not atomically: they
+//! are written once, after the flight, from records kept in memory.
 
 use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use std::io;
 use std::path::{Path, PathBuf};
 
-use super::FrameRecord;
-use crate::control::phase::Phase;
+use serde::de::{self, Deserialize, Visitor};
 
-/// Decimals written for every `f64` cell. At 6 a value reads back within 5e-7 of what was
-/// written: 1 us on the clocks, 1 um on positions, far below anything measured.
-pub const FLOAT_DECIMALS: usize = 6;
+use super::FrameRecord;
 
 /// Why records could not be written or read. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -31,9 +28,9 @@ pub enum RecordError {
     Write {
         /// The file.
         path: PathBuf,
-        /// The I/O error.
+        /// The I/O or encoding error.
         #[source]
-        source: io::Error,
+        source: csv::Error,
     },
     /// The file could not be opened or read.
     #[error("{path}: cannot read records", path = .path.display())]
@@ -50,7 +47,7 @@ pub enum RecordError {
         /// The file.
         path: PathBuf,
     },
-    /// The header differs from [`COLUMNS`].
+    /// The header differs from [`columns`].
     #[error("{path}:1: header column {column} is \"{found}\", expected \"{expected}\"", path = .path.display())]
     Header {
         /// The file.
@@ -68,182 +65,75 @@ pub enum RecordError {
         /// The file.
         path: PathBuf,
         /// 1-based line number.
-        line: usize,
+        line: u64,
         /// Cells found.
-        found: usize,
+        found: u64,
         /// Cells expected (the number of columns).
-        expected: usize,
+        expected: u64,
     },
     /// A cell could not be read as its column's type.
-    #[error("{path}:{line}: column {column} ({name}): cannot read \"{value}\" as {expected}", path = .path.display())]
+    #[error("{path}:{line}: column {column} ({name}): cannot read \"{value}\": {reason}", path = .path.display())]
     BadCell {
         /// The file.
         path: PathBuf,
         /// 1-based line number.
-        line: usize,
+        line: u64,
         /// 1-based column number.
         column: usize,
         /// The column's name.
         name: &'static str,
-        /// The cell's text.
+        /// The cell's text (invalid UTF-8 replaced).
         value: String,
-        /// What the column holds.
-        expected: &'static str,
+        /// What was wrong with it.
+        reason: String,
+    },
+    /// A row could not be read, and the parser could not tell which cell was at fault. serde's
+    /// reason names the value (for example an unknown phase and the phases it expected).
+    #[error("{path}:{line}: {reason}", path = .path.display())]
+    BadRow {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: u64,
+        /// What was wrong.
+        reason: String,
     },
 }
 
-/// The one list of columns, in file order. Each use site gets the field names as idents.
-macro_rules! with_fields {
-    ($m:ident) => {
-        $m! {
-            time_s, seq, capture_time_s, phase, detected, markers,
-            target_east_m, target_north_m, target_up_m,
-            filtered_east_m, filtered_north_m, filtered_up_m,
-            u, v, yaw_rad,
-            true_east_m, true_north_m, true_up_m, true_yaw_rad,
-            chosen_candidate, candidate_wrong, normal_jump,
-            reprojection_rms_px, other_rms_px,
-            cmd_forward_mps, cmd_right_mps, cmd_up_mps, cmd_yaw_rate_dps, cmd_gimbal_tilt_rate_dps,
-            height_m, heading_deg, gimbal_tilt_deg,
-            detect_ms, latency_s
-        }
-    };
+/// The CSV columns, in file order: [`FrameRecord`]'s field names, as its serde derive lists them.
+pub fn columns() -> &'static [&'static str] {
+    let mut fields: &'static [&'static str] = &[];
+    // The derive hands its field list to `deserialize_struct`; `FieldNames` keeps it and stops
+    // there, so the names come from the one place that also reads the rows.
+    let _ = FrameRecord::deserialize(FieldNames(&mut fields));
+    fields
 }
 
-macro_rules! column_names {
-    ($($f:ident),*) => {
-        &[$(stringify!($f)),*]
-    };
-}
+/// A deserializer that only records the field names a struct asks for.
+struct FieldNames<'a>(&'a mut &'static [&'static str]);
 
-/// The CSV columns, in file order: the [`FrameRecord`] field names.
-pub const COLUMNS: &[&str] = with_fields!(column_names);
+impl<'de> de::Deserializer<'de> for FieldNames<'_> {
+    type Error = de::value::Error;
 
-/// One cell's text form.
-trait Cell: Sized {
-    /// What the column holds, for error messages.
-    const EXPECTED: &'static str;
-    fn write_cell<W: Write>(&self, w: &mut W) -> io::Result<()>;
-    fn parse_cell(s: &str) -> Option<Self>;
-}
-
-impl Cell for f64 {
-    const EXPECTED: &'static str = "a number";
-    fn write_cell<W: Write>(&self, w: &mut W) -> io::Result<()> {
-        write!(w, "{:.*}", FLOAT_DECIMALS, self)
+    fn deserialize_struct<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        fields: &'static [&'static str],
+        _visitor: V,
+    ) -> Result<V::Value, Self::Error> {
+        *self.0 = fields;
+        Err(de::Error::custom("only the field names were wanted"))
     }
-    fn parse_cell(s: &str) -> Option<Self> {
-        s.parse().ok()
-    }
-}
 
-macro_rules! unsigned_cell {
-    ($($t:ty),*) => {$(
-        impl Cell for $t {
-            const EXPECTED: &'static str = concat!("an unsigned integer (", stringify!($t), ")");
-            fn write_cell<W: Write>(&self, w: &mut W) -> io::Result<()> {
-                write!(w, "{}", self)
-            }
-            fn parse_cell(s: &str) -> Option<Self> {
-                s.parse().ok()
-            }
-        }
-    )*};
-}
-unsigned_cell!(u8, u32, u64);
-
-impl Cell for bool {
-    const EXPECTED: &'static str = "true or false";
-    fn write_cell<W: Write>(&self, w: &mut W) -> io::Result<()> {
-        w.write_all(if *self { b"true" } else { b"false" })
+    fn deserialize_any<V: Visitor<'de>>(self, _visitor: V) -> Result<V::Value, Self::Error> {
+        Err(de::Error::custom("not a struct"))
     }
-    fn parse_cell(s: &str) -> Option<Self> {
-        match s {
-            "true" => Some(true),
-            "false" => Some(false),
-            _ => None,
-        }
-    }
-}
 
-impl Cell for Phase {
-    const EXPECTED: &'static str =
-        "a phase (takeoff, search, approach, yaw_align, descent, landing_commit, landed)";
-    fn write_cell<W: Write>(&self, w: &mut W) -> io::Result<()> {
-        w.write_all(self.name().as_bytes())
+    serde::forward_to_deserialize_any! {
+        bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes byte_buf
+        option unit unit_struct newtype_struct seq tuple tuple_struct map enum identifier
+        ignored_any
     }
-    fn parse_cell(s: &str) -> Option<Self> {
-        Phase::ALL.into_iter().find(|p| p.name() == s)
-    }
-}
-
-impl<T: Cell> Cell for Option<T> {
-    const EXPECTED: &'static str = T::EXPECTED;
-    fn write_cell<W: Write>(&self, w: &mut W) -> io::Result<()> {
-        match self {
-            Some(x) => x.write_cell(w),
-            None => Ok(()),
-        }
-    }
-    fn parse_cell(s: &str) -> Option<Self> {
-        if s.is_empty() {
-            Some(None)
-        } else {
-            T::parse_cell(s).map(Some)
-        }
-    }
-}
-
-macro_rules! define_write_row {
-    ($first:ident $(, $f:ident)*) => {
-        /// Writes one row and its newline; allocates nothing beyond what `w` does.
-        fn write_row<W: Write>(w: &mut W, r: &FrameRecord) -> io::Result<()> {
-            let FrameRecord { $first $(, $f)* } = r;
-            $first.write_cell(w)?;
-            $(
-                w.write_all(b",")?;
-                $f.write_cell(w)?;
-            )*
-            w.write_all(b"\n")
-        }
-    };
-}
-with_fields!(define_write_row);
-
-macro_rules! define_parse_row {
-    ($($f:ident),*) => {
-        /// Parses one data line whose cell count has been checked.
-        fn parse_row(path: &Path, line: usize, text: &str) -> Result<FrameRecord, RecordError> {
-            let mut cells = text.split(',');
-            let mut column = 0usize;
-            Ok(FrameRecord {
-                $($f: {
-                    column += 1;
-                    let value = cells.next().unwrap_or("");
-                    cell(path, line, column, stringify!($f), value)?
-                },)*
-            })
-        }
-    };
-}
-with_fields!(define_parse_row);
-
-/// Parses one cell as the type its field has.
-fn cell<T: Cell>(
-    path: &Path,
-    line: usize,
-    column: usize,
-    name: &'static str,
-    value: &str,
-) -> Result<T, RecordError> {
-    T::parse_cell(value).ok_or_else(|| RecordError::BadCell {
-        path: path.to_path_buf(),
-        line,
-        column,
-        name,
-        value: value.to_string(),
-        expected: T::EXPECTED,
-    })
 }
 
 /// Writes [`FrameRecord`]s to a CSV file through a buffer: the header on creation, then one row
@@ -254,7 +144,7 @@ fn cell<T: Cell>(
 #[derive(Debug)]
 pub struct CsvRecorder {
     path: PathBuf,
-    out: BufWriter<File>,
+    out: csv::Writer<File>,
     rows: u64,
 }
 
@@ -265,13 +155,21 @@ impl CsvRecorder {
     /// [`RecordError::Write`] naming `path` when the file cannot be created or written.
     pub fn create(path: impl AsRef<Path>) -> Result<Self, RecordError> {
         let path = path.as_ref().to_path_buf();
-        let file = File::create(&path).map_err(|source| RecordError::Write {
-            path: path.clone(),
-            source,
-        })?;
-        let mut out = BufWriter::new(file);
-        let header = COLUMNS.join(",");
-        if let Err(source) = writeln!(out, "{header}") {
+        let file = match File::create(&path) {
+            Ok(f) => f,
+            Err(e) => {
+                return Err(RecordError::Write {
+                    path,
+                    source: e.into(),
+                })
+            }
+        };
+        // The header is written here rather than by the first `serialize`, so that a run with
+        // no records still leaves a readable file.
+        let mut out = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(file);
+        if let Err(source) = out.write_record(columns()) {
             return Err(RecordError::Write { path, source });
         }
         Ok(CsvRecorder { path, out, rows: 0 })
@@ -287,15 +185,17 @@ impl CsvRecorder {
         self.rows
     }
 
-    /// Appends one record. Allocates nothing (the buffer was sized on creation).
+    /// Appends one record.
     ///
     /// # Errors
     /// [`RecordError::Write`] when the file cannot be written.
     pub fn write(&mut self, record: &FrameRecord) -> Result<(), RecordError> {
-        write_row(&mut self.out, record).map_err(|source| RecordError::Write {
-            path: self.path.clone(),
-            source,
-        })?;
+        self.out
+            .serialize(record)
+            .map_err(|source| RecordError::Write {
+                path: self.path.clone(),
+                source,
+            })?;
         self.rows += 1;
         Ok(())
     }
@@ -305,9 +205,9 @@ impl CsvRecorder {
     /// # Errors
     /// [`RecordError::Write`] when the file cannot be written.
     pub fn flush(&mut self) -> Result<(), RecordError> {
-        self.out.flush().map_err(|source| RecordError::Write {
+        self.out.flush().map_err(|e| RecordError::Write {
             path: self.path.clone(),
-            source,
+            source: e.into(),
         })
     }
 
@@ -326,55 +226,53 @@ impl CsvRecorder {
 /// Lines may end in `\n` or `\r\n`; empty lines are skipped.
 ///
 /// # Errors
-/// [`RecordError::Read`] when the file cannot be read; [`RecordError::Empty`],
-/// [`RecordError::Header`], [`RecordError::CellCount`] or [`RecordError::BadCell`] (naming the
-/// line and column) when its contents are not this format.
+/// [`RecordError::Read`] when the file cannot be read; [`RecordError::Empty`] or
+/// [`RecordError::Header`] when the header is missing or not [`columns`];
+/// [`RecordError::CellCount`], [`RecordError::BadCell`] (naming the line and column) or
+/// [`RecordError::BadRow`] (naming the line) when a row is not a record.
 pub fn read_records(path: impl AsRef<Path>) -> Result<Vec<FrameRecord>, RecordError> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|source| RecordError::Read {
+    let file = File::open(path).map_err(|source| RecordError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    let mut lines = text.lines().enumerate();
-    let header = match lines.next() {
-        Some((_, h)) if !h.is_empty() => h,
-        _ => {
-            return Err(RecordError::Empty {
-                path: path.to_path_buf(),
-            })
-        }
-    };
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_reader(io::BufReader::new(file));
+    let header = reader
+        .byte_headers()
+        .map_err(|e| read_error(path, None, e))?;
+    if header.is_empty() {
+        return Err(RecordError::Empty {
+            path: path.to_path_buf(),
+        });
+    }
     check_header(path, header)?;
+    let mut row = csv::ByteRecord::new();
     let mut records = Vec::new();
-    for (index, text) in lines {
-        if text.is_empty() {
-            continue;
-        }
-        let line = index + 1;
-        let found = text.split(',').count();
-        if found != COLUMNS.len() {
-            return Err(RecordError::CellCount {
-                path: path.to_path_buf(),
-                line,
-                found,
-                expected: COLUMNS.len(),
-            });
-        }
-        records.push(parse_row(path, line, text)?);
+    while reader
+        .read_byte_record(&mut row)
+        .map_err(|e| read_error(path, None, e))?
+    {
+        // By position: the header check has fixed the order.
+        let record = row
+            .deserialize(None)
+            .map_err(|e| read_error(path, Some(&row), e))?;
+        records.push(record);
     }
     Ok(records)
 }
 
-fn check_header(path: &Path, header: &str) -> Result<(), RecordError> {
-    let mut found = header.split(',');
-    for (i, expected) in COLUMNS.iter().enumerate() {
+fn check_header(path: &Path, header: &csv::ByteRecord) -> Result<(), RecordError> {
+    let mut found = header.iter().map(String::from_utf8_lossy);
+    for (i, expected) in columns().iter().enumerate() {
         match found.next() {
             Some(name) if name == *expected => {}
             other => {
                 return Err(RecordError::Header {
                     path: path.to_path_buf(),
                     column: i + 1,
-                    found: other.unwrap_or("").to_string(),
+                    found: other.unwrap_or_default().into_owned(),
                     expected,
                 })
             }
@@ -383,21 +281,64 @@ fn check_header(path: &Path, header: &str) -> Result<(), RecordError> {
     if let Some(extra) = found.next() {
         return Err(RecordError::Header {
             path: path.to_path_buf(),
-            column: COLUMNS.len() + 1,
-            found: extra.to_string(),
+            column: columns().len() + 1,
+            found: extra.into_owned(),
             expected: "",
         });
     }
     Ok(())
 }
 
+/// The record error for a `csv` error while reading `path` (at `row`, once a row was read).
+fn read_error(path: &Path, row: Option<&csv::ByteRecord>, err: csv::Error) -> RecordError {
+    let path = path.to_path_buf();
+    let line = err
+        .position()
+        .or_else(|| row.and_then(csv::ByteRecord::position))
+        .map_or(0, csv::Position::line);
+    let whole = err.to_string();
+    match err.into_kind() {
+        csv::ErrorKind::Io(source) => RecordError::Read { path, source },
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => RecordError::CellCount {
+            path,
+            line,
+            found: len,
+            expected: expected_len,
+        },
+        csv::ErrorKind::Deserialize { err, .. } => {
+            let field = err.field().and_then(|f| usize::try_from(f).ok());
+            match (field, row) {
+                (Some(i), Some(row)) if i < columns().len() => RecordError::BadCell {
+                    path,
+                    line,
+                    column: i + 1,
+                    name: columns()[i],
+                    value: String::from_utf8_lossy(row.get(i).unwrap_or_default()).into_owned(),
+                    reason: err.kind().to_string(),
+                },
+                _ => RecordError::BadRow {
+                    path,
+                    line,
+                    reason: err.kind().to_string(),
+                },
+            }
+        }
+        _ => RecordError::BadRow {
+            path,
+            line,
+            reason: whole,
+        },
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::phase::Phase;
     use crate::test_support::TempDir;
-
-    /// A value written with [`FLOAT_DECIMALS`] decimals reads back within half the last digit.
-    const ROUND_TRIP_TOL: f64 = 5e-7 + 1e-12;
+    use proptest::prelude::*;
 
     /// Records that exercise every cell type, both `Some` and `None`, and every phase.
     fn sample_records() -> Vec<FrameRecord> {
@@ -446,130 +387,81 @@ mod tests {
             .collect()
     }
 
-    fn assert_close(name: &str, a: f64, b: f64) {
-        assert!(
-            (a - b).abs() <= ROUND_TRIP_TOL,
-            "{name}: wrote {a}, read {b}"
-        );
+    fn write_all(path: &Path, records: &[FrameRecord]) {
+        let mut rec = CsvRecorder::create(path).expect("create");
+        for r in records {
+            rec.write(r).expect("write");
+        }
+        assert_eq!(rec.rows(), records.len() as u64);
+        assert_eq!(rec.finish().expect("finish"), records.len() as u64);
     }
 
-    fn assert_close_opt(name: &str, a: Option<f64>, b: Option<f64>) {
-        match (a, b) {
-            (Some(a), Some(b)) => assert_close(name, a, b),
-            (None, None) => {}
-            _ => panic!("{name}: wrote {a:?}, read {b:?}"),
-        }
+    /// The 0-based index of the column `name`.
+    fn col(name: &str) -> usize {
+        columns()
+            .iter()
+            .position(|c| *c == name)
+            .unwrap_or_else(|| panic!("no column {name}"))
     }
 
     #[test]
     fn columns_are_the_field_names() {
-        assert_eq!(COLUMNS.len(), 34);
-        assert_eq!(COLUMNS[0], "time_s");
-        assert_eq!(COLUMNS[3], "phase");
-        assert_eq!(COLUMNS[33], "latency_s");
-        let mut sorted = COLUMNS.to_vec();
+        let cols = columns();
+        assert_eq!(cols.len(), 34);
+        assert_eq!(cols[0], "time_s");
+        assert_eq!(cols[3], "phase");
+        assert_eq!(cols[cols.len() - 1], "latency_s");
+        let mut sorted = cols.to_vec();
         sorted.sort_unstable();
         sorted.dedup();
-        assert_eq!(sorted.len(), COLUMNS.len(), "column names are unique");
+        assert_eq!(sorted.len(), cols.len(), "column names are unique");
     }
 
     #[test]
-    fn records_round_trip() {
+    fn records_round_trip_exactly() {
         let dir = TempDir::new("round_trip");
         let path = dir.file("run.csv");
         let written = sample_records();
-        let mut rec = CsvRecorder::create(&path).expect("create");
-        for r in &written {
-            rec.write(r).expect("write");
-        }
-        assert_eq!(rec.rows(), written.len() as u64);
-        assert_eq!(rec.finish().expect("finish"), written.len() as u64);
-
+        write_all(&path, &written);
+        let text = std::fs::read_to_string(&path).expect("read");
+        assert_eq!(text.lines().next(), Some(columns().join(",").as_str()));
         let read = read_records(&path).expect("read back");
-        assert_eq!(read.len(), written.len());
-        for (a, b) in written.iter().zip(&read) {
-            // Exact for everything that is not a float.
-            assert_eq!(a.seq, b.seq);
-            assert_eq!(a.phase, b.phase);
-            assert_eq!(
-                (a.detected, a.markers, a.chosen_candidate),
-                (b.detected, b.markers, b.chosen_candidate)
-            );
-            assert_eq!(
-                (a.candidate_wrong, a.normal_jump),
-                (b.candidate_wrong, b.normal_jump)
-            );
-            for (name, x, y) in [
-                ("time_s", a.time_s, b.time_s),
-                ("capture_time_s", a.capture_time_s, b.capture_time_s),
-                ("cmd_forward_mps", a.cmd_forward_mps, b.cmd_forward_mps),
-                ("cmd_right_mps", a.cmd_right_mps, b.cmd_right_mps),
-                ("cmd_up_mps", a.cmd_up_mps, b.cmd_up_mps),
-                ("cmd_yaw_rate_dps", a.cmd_yaw_rate_dps, b.cmd_yaw_rate_dps),
-                (
-                    "cmd_gimbal_tilt_rate_dps",
-                    a.cmd_gimbal_tilt_rate_dps,
-                    b.cmd_gimbal_tilt_rate_dps,
-                ),
-                ("height_m", a.height_m, b.height_m),
-                ("heading_deg", a.heading_deg, b.heading_deg),
-                ("detect_ms", a.detect_ms, b.detect_ms),
-                ("latency_s", a.latency_s, b.latency_s),
-            ] {
-                assert_close(name, x, y);
-            }
-            for (name, x, y) in [
-                ("target_east_m", a.target_east_m, b.target_east_m),
-                ("target_north_m", a.target_north_m, b.target_north_m),
-                ("target_up_m", a.target_up_m, b.target_up_m),
-                ("filtered_east_m", a.filtered_east_m, b.filtered_east_m),
-                ("filtered_north_m", a.filtered_north_m, b.filtered_north_m),
-                ("filtered_up_m", a.filtered_up_m, b.filtered_up_m),
-                ("u", a.u, b.u),
-                ("v", a.v, b.v),
-                ("yaw_rad", a.yaw_rad, b.yaw_rad),
-                ("true_east_m", a.true_east_m, b.true_east_m),
-                ("true_north_m", a.true_north_m, b.true_north_m),
-                ("true_up_m", a.true_up_m, b.true_up_m),
-                ("true_yaw_rad", a.true_yaw_rad, b.true_yaw_rad),
-                (
-                    "reprojection_rms_px",
-                    a.reprojection_rms_px,
-                    b.reprojection_rms_px,
-                ),
-                ("other_rms_px", a.other_rms_px, b.other_rms_px),
-                ("gimbal_tilt_deg", a.gimbal_tilt_deg, b.gimbal_tilt_deg),
-            ] {
-                assert_close_opt(name, x, y);
-            }
-        }
+        assert_eq!(read, written);
         // Writing what was read gives the same bytes: the format is a fixed point.
         let again = dir.file("again.csv");
-        let mut rec = CsvRecorder::create(&again).expect("create");
-        for r in &read {
-            rec.write(r).expect("write");
-        }
-        rec.finish().expect("finish");
-        let first = std::fs::read(&path).expect("read");
-        let second = std::fs::read(&again).expect("read");
-        assert_eq!(first, second);
+        write_all(&again, &read);
+        assert_eq!(std::fs::read(&again).expect("read"), text.into_bytes());
     }
 
     #[test]
-    fn every_phase_reads_back() {
+    fn a_run_without_records_reads_back_empty() {
+        let dir = TempDir::new("no_records");
+        let path = dir.file("none.csv");
+        write_all(&path, &[]);
+        assert_eq!(read_records(&path).expect("header only"), vec![]);
+    }
+
+    #[test]
+    fn every_phase_reads_back_by_name() {
         let dir = TempDir::new("phases");
         let path = dir.file("p.csv");
-        let mut rec = CsvRecorder::create(&path).expect("create");
-        for phase in Phase::ALL {
-            rec.write(&FrameRecord {
+        let records: Vec<FrameRecord> = Phase::ALL
+            .into_iter()
+            .map(|phase| FrameRecord {
                 phase,
                 ..FrameRecord::default()
             })
-            .expect("write");
+            .collect();
+        write_all(&path, &records);
+        let text = std::fs::read_to_string(&path).expect("read");
+        for (line, phase) in text.lines().skip(1).zip(Phase::ALL) {
+            assert_eq!(line.split(',').nth(col("phase")), Some(phase.name()));
         }
-        rec.finish().expect("finish");
-        let read = read_records(&path).expect("read");
-        let phases: Vec<Phase> = read.iter().map(|r| r.phase).collect();
+        let phases: Vec<Phase> = read_records(&path)
+            .expect("read")
+            .iter()
+            .map(|r| r.phase)
+            .collect();
         assert_eq!(phases, Phase::ALL);
     }
 
@@ -577,15 +469,15 @@ mod tests {
     fn non_finite_numbers_round_trip() {
         let dir = TempDir::new("nonfinite");
         let path = dir.file("n.csv");
-        let mut rec = CsvRecorder::create(&path).expect("create");
-        rec.write(&FrameRecord {
-            detect_ms: f64::NAN,
-            latency_s: f64::INFINITY,
-            u: Some(f64::NEG_INFINITY),
-            ..FrameRecord::default()
-        })
-        .expect("write");
-        rec.finish().expect("finish");
+        write_all(
+            &path,
+            &[FrameRecord {
+                detect_ms: f64::NAN,
+                latency_s: f64::INFINITY,
+                u: Some(f64::NEG_INFINITY),
+                ..FrameRecord::default()
+            }],
+        );
         let read = read_records(&path).expect("read");
         assert!(read[0].detect_ms.is_nan());
         assert_eq!(read[0].latency_s, f64::INFINITY);
@@ -593,14 +485,17 @@ mod tests {
     }
 
     fn header() -> String {
-        COLUMNS.join(",")
+        columns().join(",")
     }
 
     /// One valid data row, as text, with cell `column` (0-based) replaced by `cell`.
     fn row_with(column: usize, cell: &str) -> String {
-        let mut buf = Vec::new();
-        write_row(&mut buf, &FrameRecord::default()).expect("vec write");
-        let text = String::from_utf8(buf).expect("utf8");
+        // The row as `CsvRecorder` writes it, in memory (tests run in parallel: no shared files).
+        let mut w = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(Vec::new());
+        w.serialize(FrameRecord::default()).expect("vec write");
+        let text = String::from_utf8(w.into_inner().expect("vec flush")).expect("utf8");
         let mut cells: Vec<String> = text.trim_end().split(',').map(str::to_string).collect();
         cells[column] = cell.to_string();
         cells.join(",")
@@ -616,8 +511,9 @@ mod tests {
     fn bad_cells_name_line_and_column() {
         let dir = TempDir::new("badcells");
         let ok = row_with(0, "1.0");
+        let latency = col("latency_s");
         // Line 3 is the second data row.
-        let text = format!("{}\n{ok}\n{}\n", header(), row_with(3, "hover"));
+        let text = format!("{}\n{ok}\n{}\n", header(), row_with(latency, "0.5s"));
         match read_text(&dir, &text) {
             Err(RecordError::BadCell {
                 line,
@@ -627,22 +523,29 @@ mod tests {
                 ..
             }) => assert_eq!(
                 (line, column, name, value.as_str()),
-                (3, 4, "phase", "hover")
+                (3, latency + 1, "latency_s", "0.5s")
             ),
             other => panic!("expected BadCell, got {other:?}"),
         }
-        let text = format!("{}\n{}\n", header(), row_with(33, "0.5s"));
-        let err = read_text(&dir, &text).expect_err("0.5s is not a number");
-        let msg = err.to_string();
+        let msg = read_text(&dir, &text).expect_err("bad").to_string();
         assert!(
-            msg.contains("in.csv:2") && msg.contains("column 34 (latency_s)"),
+            msg.contains("in.csv:3")
+                && msg.contains(&format!("column {} (latency_s)", latency + 1)),
             "{msg}"
         );
-        for (col, cell) in [(4, "yes"), (5, "-1"), (19, "2x"), (6, "nan?")] {
-            let text = format!("{}\n{}\n", header(), row_with(col, cell));
+        for (name, cell) in [
+            ("detected", "yes"),
+            ("markers", "-1"),
+            ("chosen_candidate", "300"),
+            ("target_east_m", "2x"),
+            ("normal_jump", "1"),
+        ] {
+            let text = format!("{}\n{}\n", header(), row_with(col(name), cell));
             match read_text(&dir, &text) {
-                Err(RecordError::BadCell { column, .. }) => assert_eq!(column, col + 1),
-                other => panic!("cell {cell:?}: expected BadCell, got {other:?}"),
+                Err(RecordError::BadCell { column, value, .. }) => {
+                    assert_eq!((column, value.as_str()), (col(name) + 1, cell))
+                }
+                other => panic!("{name} = {cell:?}: expected BadCell, got {other:?}"),
             }
         }
         // Empty cells are refused where the field is not optional.
@@ -651,6 +554,14 @@ mod tests {
             read_text(&dir, &text),
             Err(RecordError::BadCell { column: 1, .. })
         ));
+        // An unknown phase: serde names the value and the phases, the error names the line.
+        let text = format!("{}\n{ok}\n{}\n", header(), row_with(col("phase"), "hover"));
+        let err = read_text(&dir, &text).expect_err("hover is not a phase");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("in.csv:3") && msg.contains("hover") && msg.contains("yaw_align"),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -660,16 +571,18 @@ mod tests {
             read_text(&dir, ""),
             Err(RecordError::Empty { .. })
         ));
-        let bad_header = header().replace("seq", "sequence");
+        let bad_header = header().replace("phase", "stage");
         assert!(matches!(
             read_text(&dir, &bad_header),
-            Err(RecordError::Header { column: 2, .. })
+            Err(RecordError::Header { column: 4, .. })
         ));
         let long_header = format!("{},extra", header());
-        assert!(matches!(
-            read_text(&dir, &long_header),
-            Err(RecordError::Header { column: 35, .. })
-        ));
+        match read_text(&dir, &long_header) {
+            Err(RecordError::Header { column, found, .. }) => {
+                assert_eq!((column, found.as_str()), (columns().len() + 1, "extra"))
+            }
+            other => panic!("expected Header, got {other:?}"),
+        }
         let short_row = format!("{}\n1,2,3\n", header());
         assert!(matches!(
             read_text(&dir, &short_row),
@@ -691,6 +604,7 @@ mod tests {
         assert_eq!(read[1].time_s, 2.0);
         let missing = dir.file("does-not-exist.csv");
         let err = read_records(&missing).expect_err("missing file");
+        assert!(matches!(err, RecordError::Read { .. }));
         assert!(err.to_string().contains("does-not-exist.csv"));
     }
 
@@ -701,5 +615,71 @@ mod tests {
         let err = CsvRecorder::create(&path).expect_err("parent does not exist");
         assert!(matches!(err, RecordError::Write { .. }));
         assert!(err.to_string().contains("no-such-dir"));
+    }
+
+    /// Any f64 but NaN (NaN != NaN; `non_finite_numbers_round_trip` covers it).
+    fn number() -> impl Strategy<Value = f64> {
+        use proptest::num::f64::{INFINITE, NEGATIVE, NORMAL, POSITIVE, SUBNORMAL, ZERO};
+        POSITIVE | NEGATIVE | NORMAL | SUBNORMAL | ZERO | INFINITE
+    }
+
+    fn record() -> impl Strategy<Value = FrameRecord> {
+        (
+            (any::<u64>(), proptest::sample::select(Phase::ALL.to_vec())),
+            (any::<bool>(), any::<u32>(), any::<Option<u8>>()),
+            proptest::collection::vec(proptest::option::of(number()), 17),
+            proptest::collection::vec(number(), 11),
+            proptest::collection::vec(any::<Option<bool>>(), 2),
+        )
+            .prop_map(
+                |((seq, phase), (detected, markers, chosen), o, f, b)| FrameRecord {
+                    time_s: f[0],
+                    seq,
+                    capture_time_s: f[1],
+                    phase,
+                    detected,
+                    markers,
+                    target_east_m: o[0],
+                    target_north_m: o[1],
+                    target_up_m: o[2],
+                    filtered_east_m: o[3],
+                    filtered_north_m: o[4],
+                    filtered_up_m: o[5],
+                    u: o[6],
+                    v: o[7],
+                    yaw_rad: o[8],
+                    true_east_m: o[9],
+                    true_north_m: o[10],
+                    true_up_m: o[11],
+                    true_yaw_rad: o[12],
+                    chosen_candidate: chosen,
+                    candidate_wrong: b[0],
+                    normal_jump: b[1],
+                    reprojection_rms_px: o[13],
+                    other_rms_px: o[14],
+                    cmd_forward_mps: f[2],
+                    cmd_right_mps: f[3],
+                    cmd_up_mps: f[4],
+                    cmd_yaw_rate_dps: f[5],
+                    cmd_gimbal_tilt_rate_dps: f[6],
+                    height_m: f[7],
+                    heading_deg: f[8],
+                    gimbal_tilt_deg: o[15],
+                    detect_ms: f[9],
+                    latency_s: f[10],
+                },
+            )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn any_records_round_trip(records in proptest::collection::vec(record(), 0..6)) {
+            let dir = TempDir::new("prop_round_trip");
+            let path = dir.file("p.csv");
+            write_all(&path, &records);
+            prop_assert_eq!(read_records(&path).expect("read back"), records);
+        }
     }
 }

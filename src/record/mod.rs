@@ -18,7 +18,7 @@ pub mod metrics;
 mod plot_text;
 pub mod plots;
 
-pub use self::csv::{read_records, CsvRecorder, RecordError, COLUMNS};
+pub use self::csv::{columns, read_records, CsvRecorder, RecordError};
 pub use self::metrics::{mean, median, percentile, std_dev, RunSummary};
 use crate::control::phase::Phase;
 
@@ -33,7 +33,7 @@ pub use self::plots::{
 /// Positions are in the level frame (east = right, north = forward, up; turned with the drone's
 /// heading), from the camera to the pad centre. `None` means "not measured in this frame" and is
 /// written as an empty CSV cell. Column names are the field names.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrameRecord {
     /// When the frame was processed, on the run clock (s since the run started).
     pub time_s: f64,
