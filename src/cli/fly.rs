@@ -143,7 +143,7 @@ pub fn fly_recorded(
         ..RunConfig::default()
     };
     let mut progress = |r: &FrameRecord| {
-        if show_progress && r.seq % 10 == 0 {
+        if show_progress && r.frame_seq.is_some_and(|s| s.is_multiple_of(10)) {
             eprint!(
                 "\r  t = {:6.1} s  {:<15} height {:4.2} m  ",
                 r.time_s,

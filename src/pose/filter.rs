@@ -170,6 +170,46 @@ pub enum UpdateOutcome {
     NoMotion,
 }
 
+/// How far an observation was from the filter's estimate, when there was one to compare with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Innovation {
+    /// Norm of the position innovation: measured minus estimated pad position, odometry frame,
+    /// metres.
+    pub position_m: f64,
+    /// `position_m` in standard deviations of its predicted spread (estimate and measurement);
+    /// the gate compares this with [`TrackerConfig::gate_sigma`].
+    pub position_sigma: f64,
+}
+
+/// What [`PadTracker::update`] did with an observation, and the innovation it judged it by.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerUpdate {
+    /// What the filter did.
+    pub outcome: UpdateOutcome,
+    /// The innovation; `None` when there was no estimate to compare with (the first observation,
+    /// or no motion history).
+    pub innovation: Option<Innovation>,
+}
+
+impl TrackerUpdate {
+    /// Whether the gate rejected the observation; `None` when the filter could not judge it
+    /// (no motion history to place it with).
+    pub fn gated(&self) -> Option<bool> {
+        match self.outcome {
+            UpdateOutcome::Rejected => Some(true),
+            UpdateOutcome::Started | UpdateOutcome::Accepted => Some(false),
+            UpdateOutcome::NoMotion => None,
+        }
+    }
+
+    fn without_innovation(outcome: UpdateOutcome) -> Self {
+        TrackerUpdate {
+            outcome,
+            innovation: None,
+        }
+    }
+}
+
 /// A constant-position Kalman filter on the pad's place in the odometry frame.
 #[derive(Debug, Clone)]
 pub struct PadTracker {
@@ -205,9 +245,9 @@ impl PadTracker {
     }
 
     /// Merges an observation, placing it with the drone's pose at its capture time.
-    pub fn update(&mut self, obs: &PadObservation, motion: &MotionHistory) -> UpdateOutcome {
+    pub fn update(&mut self, obs: &PadObservation, motion: &MotionHistory) -> TrackerUpdate {
         let Some(then) = motion.at(obs.capture_time) else {
-            return UpdateOutcome::NoMotion;
+            return TrackerUpdate::without_innovation(UpdateOutcome::NoMotion);
         };
         let pad_m = then.position_m + world_from_level(then.heading_rad, &obs.position_target);
         let yaw_rad = wrap_pi(then.heading_rad + obs.yaw_rad);
@@ -224,7 +264,7 @@ impl PadTracker {
         };
         let Some(s) = self.state.as_mut() else {
             self.state = Some(start);
-            return UpdateOutcome::Started;
+            return TrackerUpdate::without_innovation(UpdateOutcome::Started);
         };
         let dt = obs.capture_time.saturating_since(s.time).as_secs_f64();
         let var = s.var_m2 + self.config.process_sd_m.powi(2) * dt;
@@ -233,14 +273,21 @@ impl PadTracker {
         let pos_sigma = innovation.norm() / (var + meas_var).sqrt();
         let yaw_var = s.yaw_var + (0.02f64).powi(2) * dt;
         let yaw_sigma = yaw_innovation.abs() / (yaw_var + yaw_meas_var).sqrt();
+        let judged = |outcome| TrackerUpdate {
+            outcome,
+            innovation: Some(Innovation {
+                position_m: innovation.norm(),
+                position_sigma: pos_sigma,
+            }),
+        };
         if pos_sigma > self.config.gate_sigma || yaw_sigma > self.config.gate_sigma {
             self.rejections += 1;
             if self.rejections > self.config.max_rejections {
                 self.state = Some(start);
                 self.rejections = 0;
-                return UpdateOutcome::Started;
+                return judged(UpdateOutcome::Started);
             }
-            return UpdateOutcome::Rejected;
+            return judged(UpdateOutcome::Rejected);
         }
         self.rejections = 0;
         let k = var / (var + meas_var);
@@ -251,7 +298,7 @@ impl PadTracker {
         s.yaw_var = (1.0 - ky) * yaw_var;
         s.time = s.time.max(obs.capture_time);
         s.last = *obs;
-        UpdateOutcome::Accepted
+        judged(UpdateOutcome::Accepted)
     }
 
     /// The pad predicted to `now` with the drone's pose now; `None` when not tracking.
@@ -310,7 +357,10 @@ mod tests {
         let mut tracker = PadTracker::new(TrackerConfig::default());
         assert_eq!(
             tracker.update(&obs(0.0, Vector3::new(0.0, 2.0, -1.2), 0.0), &motion),
-            UpdateOutcome::Started
+            TrackerUpdate {
+                outcome: UpdateOutcome::Started,
+                innovation: None
+            }
         );
         let now = tracker
             .predict(Timestamp::from_secs_f64(1.5), &motion)
@@ -355,10 +405,13 @@ mod tests {
             tracker.update(&obs(i as f64 * 0.1, good, 0.0), &motion);
         }
         let bad = Vector3::new(0.8, 1.0, -1.2);
-        assert_eq!(
-            tracker.update(&obs(0.6, bad, 0.0), &motion),
-            UpdateOutcome::Rejected
-        );
+        let rejected = tracker.update(&obs(0.6, bad, 0.0), &motion);
+        assert_eq!(rejected.outcome, UpdateOutcome::Rejected);
+        assert_eq!(rejected.gated(), Some(true));
+        let innovation = rejected.innovation.expect("judged against the estimate");
+        // The estimate sits on `good`: the innovation is the 0.7 m step east, far outside the gate.
+        assert!((innovation.position_m - 0.7).abs() < 1e-3, "{innovation:?}");
+        assert!(innovation.position_sigma > TrackerConfig::default().gate_sigma);
         let est = tracker
             .predict(Timestamp::from_secs_f64(0.6), &motion)
             .expect("tracking");
@@ -366,7 +419,9 @@ mod tests {
         let cfg = TrackerConfig::default();
         let mut last = UpdateOutcome::Rejected;
         for i in 0..cfg.max_rejections {
-            last = tracker.update(&obs(0.7 + i as f64 * 0.1, bad, 0.0), &motion);
+            last = tracker
+                .update(&obs(0.7 + i as f64 * 0.1, bad, 0.0), &motion)
+                .outcome;
         }
         assert_eq!(
             last,

@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 
 use super::FrameRecord;
 use crate::control::phase::Phase;
-use crate::pose::filter::TrackedPad;
+use crate::pose::filter::{TrackedPad, TrackerUpdate};
 use crate::pose::frames::angle_between;
 use crate::pose::level_pad::PadEstimate;
 use crate::sim::devices::FrameTruth;
@@ -26,6 +26,8 @@ pub struct FrameFacts<'a> {
     pub detect_ms: f64,
     /// The pad in it, when detected.
     pub estimate: Option<&'a PadEstimate>,
+    /// What the pad filter did with the estimate's observation.
+    pub update: Option<TrackerUpdate>,
     /// The truth at its capture, where known.
     pub truth: Option<FrameTruth>,
 }
@@ -100,11 +102,16 @@ impl RecordBuilder {
     }
 
     fn frame_columns(&mut self, rec: &mut FrameRecord, now: Timestamp, f: &FrameFacts) {
-        rec.seq = f.frame.seq;
-        rec.capture_time_s = f.frame.capture_time.as_secs_f64();
-        rec.detect_ms = f.detect_ms;
-        rec.latency_s = now.saturating_since(f.frame.capture_time).as_secs_f64();
+        rec.frame_seq = Some(f.frame.seq);
+        rec.capture_time_s = Some(f.frame.capture_time.as_secs_f64());
+        rec.detect_ms = Some(f.detect_ms);
+        rec.latency_s = Some(now.saturating_since(f.frame.capture_time).as_secs_f64());
         rec.detected = f.estimate.is_some();
+        if let Some(u) = f.update {
+            rec.gated = u.gated();
+            rec.innovation_m = u.innovation.map(|i| i.position_m);
+            rec.innovation_sigma = u.innovation.map(|i| i.position_sigma);
+        }
         if let Some(t) = f.truth {
             (
                 rec.true_east_m,

@@ -345,12 +345,15 @@ mod tests {
         (0..40u64)
             .map(|i| {
                 let t = i as f64 / 7.0;
-                let detected = i % 3 != 0;
+                // Every fourth tick has no new frame.
+                let frame = i % 4 != 3;
+                let detected = frame && i % 3 != 0;
                 let some = |x: f64| if detected { Some(x) } else { None };
+                let framed = |x: f64| if frame { Some(x) } else { None };
                 FrameRecord {
                     time_s: t + 0.123_456_7,
-                    seq: i * 1_000_000_007,
-                    capture_time_s: t,
+                    frame_seq: frame.then_some(i * 1_000_000_007),
+                    capture_time_s: framed(t),
                     phase: Phase::ALL[(i as usize) % 7],
                     detected,
                     markers: (i % 5) as u32,
@@ -360,6 +363,9 @@ mod tests {
                     filtered_east_m: some(-1.49 + t),
                     filtered_north_m: some(2.49),
                     filtered_up_m: some(-1.19),
+                    innovation_m: if i % 5 == 1 { None } else { some(0.01 * t) },
+                    innovation_sigma: if i % 5 == 1 { None } else { some(0.3 * t) },
+                    gated: detected.then_some(i % 7 == 2),
                     u: some(0.25 * (t).sin()),
                     v: some(-0.1),
                     yaw_rad: some(std::f64::consts::PI - t * 0.01),
@@ -380,8 +386,8 @@ mod tests {
                     height_m: 1.2,
                     heading_deg: 359.999,
                     gimbal_tilt_deg: Some(-85.0),
-                    detect_ms: 61.4,
-                    latency_s: 0.75,
+                    detect_ms: framed(61.4),
+                    latency_s: framed(0.75),
                 }
             })
             .collect()
@@ -407,7 +413,7 @@ mod tests {
     #[test]
     fn columns_are_the_field_names() {
         let cols = columns();
-        assert_eq!(cols.len(), 34);
+        assert_eq!(cols.len(), 37);
         assert_eq!(cols[0], "time_s");
         assert_eq!(cols[3], "phase");
         assert_eq!(cols[cols.len() - 1], "latency_s");
@@ -472,15 +478,15 @@ mod tests {
         write_all(
             &path,
             &[FrameRecord {
-                detect_ms: f64::NAN,
-                latency_s: f64::INFINITY,
+                detect_ms: Some(f64::NAN),
+                latency_s: Some(f64::INFINITY),
                 u: Some(f64::NEG_INFINITY),
                 ..FrameRecord::default()
             }],
         );
         let read = read_records(&path).expect("read");
-        assert!(read[0].detect_ms.is_nan());
-        assert_eq!(read[0].latency_s, f64::INFINITY);
+        assert!(read[0].detect_ms.is_some_and(f64::is_nan));
+        assert_eq!(read[0].latency_s, Some(f64::INFINITY));
         assert_eq!(read[0].u, Some(f64::NEG_INFINITY));
     }
 
@@ -539,6 +545,8 @@ mod tests {
             ("chosen_candidate", "300"),
             ("target_east_m", "2x"),
             ("normal_jump", "1"),
+            ("frame_seq", "1.5"),
+            ("gated", "no"),
         ] {
             let text = format!("{}\n{}\n", header(), row_with(col(name), cell));
             match read_text(&dir, &text) {
@@ -625,48 +633,54 @@ mod tests {
 
     fn record() -> impl Strategy<Value = FrameRecord> {
         (
-            (any::<u64>(), proptest::sample::select(Phase::ALL.to_vec())),
+            (
+                any::<Option<u64>>(),
+                proptest::sample::select(Phase::ALL.to_vec()),
+            ),
             (any::<bool>(), any::<u32>(), any::<Option<u8>>()),
-            proptest::collection::vec(proptest::option::of(number()), 17),
-            proptest::collection::vec(number(), 11),
-            proptest::collection::vec(any::<Option<bool>>(), 2),
+            proptest::collection::vec(proptest::option::of(number()), 21),
+            proptest::collection::vec(number(), 9),
+            proptest::collection::vec(any::<Option<bool>>(), 3),
         )
             .prop_map(
-                |((seq, phase), (detected, markers, chosen), o, f, b)| FrameRecord {
+                |((frame_seq, phase), (detected, markers, chosen), o, f, b)| FrameRecord {
                     time_s: f[0],
-                    seq,
-                    capture_time_s: f[1],
+                    frame_seq,
+                    capture_time_s: o[0],
                     phase,
                     detected,
                     markers,
-                    target_east_m: o[0],
-                    target_north_m: o[1],
-                    target_up_m: o[2],
-                    filtered_east_m: o[3],
-                    filtered_north_m: o[4],
-                    filtered_up_m: o[5],
-                    u: o[6],
-                    v: o[7],
-                    yaw_rad: o[8],
-                    true_east_m: o[9],
-                    true_north_m: o[10],
-                    true_up_m: o[11],
-                    true_yaw_rad: o[12],
+                    target_east_m: o[1],
+                    target_north_m: o[2],
+                    target_up_m: o[3],
+                    filtered_east_m: o[4],
+                    filtered_north_m: o[5],
+                    filtered_up_m: o[6],
+                    innovation_m: o[7],
+                    innovation_sigma: o[8],
+                    gated: b[0],
+                    u: o[9],
+                    v: o[10],
+                    yaw_rad: o[11],
+                    true_east_m: o[12],
+                    true_north_m: o[13],
+                    true_up_m: o[14],
+                    true_yaw_rad: o[15],
                     chosen_candidate: chosen,
-                    candidate_wrong: b[0],
-                    normal_jump: b[1],
-                    reprojection_rms_px: o[13],
-                    other_rms_px: o[14],
-                    cmd_forward_mps: f[2],
-                    cmd_right_mps: f[3],
-                    cmd_up_mps: f[4],
-                    cmd_yaw_rate_dps: f[5],
-                    cmd_gimbal_tilt_rate_dps: f[6],
-                    height_m: f[7],
-                    heading_deg: f[8],
-                    gimbal_tilt_deg: o[15],
-                    detect_ms: f[9],
-                    latency_s: f[10],
+                    candidate_wrong: b[1],
+                    normal_jump: b[2],
+                    reprojection_rms_px: o[16],
+                    other_rms_px: o[17],
+                    cmd_forward_mps: f[1],
+                    cmd_right_mps: f[2],
+                    cmd_up_mps: f[3],
+                    cmd_yaw_rate_dps: f[4],
+                    cmd_gimbal_tilt_rate_dps: f[5],
+                    height_m: f[6],
+                    heading_deg: f[7],
+                    gimbal_tilt_deg: o[18],
+                    detect_ms: o[19],
+                    latency_s: o[20],
                 },
             )
     }

@@ -1,9 +1,12 @@
-//! Run metrics computed from per-frame records (method.md §5): pure functions, no I/O.
+//! Run metrics computed from the per-tick records (method.md §5): pure functions, no I/O.
 //!
-//! Owns the definitions of the per-frame metrics: wrong-candidate rate, orientation-discontinuity
-//! rate, detection time and rate, latency, and time in each phase. It refuses what the records
-//! cannot show: pad losses are counted by the controller, and whether the drone landed on the pad
-//! (and the touchdown error) is decided by the experiment from the simulator's geometry.
+//! Owns the definitions of the run's metrics: wrong-candidate rate, orientation-discontinuity
+//! rate, detection time and rate, latency, gated rate, and the time in each phase and the number
+//! of searches (these two are defined here only; the report takes them from [`RunSummary`]).
+//! Frame metrics are taken over the records that carry a frame; phase times over all ticks. It
+//! refuses what the records cannot show: pad losses are counted by the controller, and whether
+//! the drone landed on the pad (and the touchdown error) is decided by the experiment from the
+//! simulator's geometry.
 //!
 //! The design decision a reader would question: `detect_hz` is `1000 / mean(detect_ms)`, the
 //! rate the detector alone sustains on this machine, not frames per second of the run. The
@@ -112,13 +115,16 @@ impl Serialize for PhaseDurations {
 /// truth), never a made-up 0.
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
 pub struct RunSummary {
-    /// Frames processed (records).
+    /// Control ticks (all records).
+    pub ticks: usize,
+    /// Frames processed (records with a frame).
     pub frames: usize,
     /// Frames in which the pad was detected.
     pub detections: usize,
     /// Time from the first record to the last (s).
     pub duration_s: f64,
-    /// Processed frames per second over the run: `(frames - 1) / duration_s`.
+    /// Processed frames per second: `(frames - 1)` over the time from the first record with a
+    /// frame to the last.
     pub frame_rate_hz: Option<f64>,
     /// Detections whose chosen candidate could be judged against the truth (simulator only).
     pub judged_candidates: usize,
@@ -130,14 +136,19 @@ pub struct RunSummary {
     /// Of `detection_pairs`, the fraction whose pad normal jumped by more than 20 deg: the
     /// paper's orientation-discontinuity rate.
     pub discontinuity_rate: Option<f64>,
-    /// Median detection wall time over all processed frames (ms).
+    /// Median detection wall time over the processed frames (ms).
     pub detect_ms_median: Option<f64>,
-    /// `1000 / mean(detect_ms)` over all processed frames: the detector's own rate (Hz).
+    /// `1000 / mean(detect_ms)` over the processed frames: the detector's own rate (Hz).
     pub detect_hz: Option<f64>,
-    /// Median capture-to-command latency (s).
+    /// Median capture-to-command latency over the processed frames (s).
     pub latency_s_median: Option<f64>,
-    /// 95th percentile of the capture-to-command latency (s).
+    /// 95th percentile of the capture-to-command latency over the processed frames (s).
     pub latency_s_p95: Option<f64>,
+    /// Detections the pad filter judged against its estimate or started from (the records with
+    /// `gated` set).
+    pub observations: usize,
+    /// Of `observations`, the fraction the filter's gate rejected.
+    pub gated_rate: Option<f64>,
     /// How many times the search phase was entered.
     pub searches: usize,
     /// Time in each phase: from the first record of a visit to the first record of the next
@@ -148,22 +159,24 @@ pub struct RunSummary {
 impl RunSummary {
     /// Summarises `records`, taken in the order given (the order they were written).
     pub fn from_records(records: &[FrameRecord]) -> RunSummary {
-        let frames = records.len();
-        let detected = || records.iter().filter(|r| r.detected);
+        let with_frame = || records.iter().filter(|r| r.frame_seq.is_some());
+        let frames = with_frame().count();
+        let detected = || with_frame().filter(|r| r.detected);
         let detections = detected().count();
-        let duration_s = match (records.first(), records.last()) {
-            (Some(a), Some(b)) => b.time_s - a.time_s,
-            _ => 0.0,
+        let span_s = |first: Option<&FrameRecord>, last: Option<&FrameRecord>| {
+            first.zip(last).map_or(0.0, |(a, b)| b.time_s - a.time_s)
         };
-        let frame_rate_hz =
-            (frames > 1 && duration_s > 0.0).then(|| (frames - 1) as f64 / duration_s);
+        let duration_s = span_s(records.first(), records.last());
+        let frames_s = span_s(with_frame().next(), with_frame().next_back());
+        let frame_rate_hz = (frames > 1 && frames_s > 0.0).then(|| (frames - 1) as f64 / frames_s);
 
         let (judged_candidates, wrong) = count_flags(detected().map(|r| r.candidate_wrong));
         let (detection_pairs, jumps) = count_flags(detected().map(|r| r.normal_jump));
+        let (observations, gated) = count_flags(detected().map(|r| r.gated));
 
-        let detect_ms: Vec<f64> = records.iter().map(|r| r.detect_ms).collect();
+        let detect_ms: Vec<f64> = with_frame().filter_map(|r| r.detect_ms).collect();
         let detect_hz = mean(&detect_ms).filter(|m| *m > 0.0).map(|m| 1000.0 / m);
-        let latency_s: Vec<f64> = records.iter().map(|r| r.latency_s).collect();
+        let latency_s: Vec<f64> = with_frame().filter_map(|r| r.latency_s).collect();
 
         let spans = phase_spans(records);
         let searches = spans.iter().filter(|s| s.phase == Phase::Search).count();
@@ -178,6 +191,7 @@ impl RunSummary {
             .collect();
 
         RunSummary {
+            ticks: records.len(),
             frames,
             detections,
             duration_s,
@@ -190,6 +204,8 @@ impl RunSummary {
             detect_hz,
             latency_s_median: median(&latency_s),
             latency_s_p95: percentile(&latency_s, 95.0),
+            observations,
+            gated_rate: ratio(gated, observations),
             searches,
             phase_durations_s: PhaseDurations { entries },
         }
@@ -246,11 +262,23 @@ mod tests {
         assert!(close(std_dev(&[1.0, 3.0, 5.0]), 2.0));
     }
 
-    fn rec(time_s: f64, phase: Phase) -> FrameRecord {
+    /// A control tick without a new frame.
+    fn tick(time_s: f64, phase: Phase) -> FrameRecord {
         FrameRecord {
             time_s,
             phase,
             ..FrameRecord::default()
+        }
+    }
+
+    /// A tick with a new frame in which nothing was detected.
+    fn rec(time_s: f64, phase: Phase) -> FrameRecord {
+        FrameRecord {
+            frame_seq: Some((time_s * 10.0) as u64),
+            capture_time_s: Some(time_s - 0.5),
+            detect_ms: Some(0.0),
+            latency_s: Some(0.5),
+            ..tick(time_s, phase)
         }
     }
 
@@ -260,6 +288,7 @@ mod tests {
             markers: 1,
             candidate_wrong: wrong,
             normal_jump: jump,
+            gated: Some(false),
             ..rec(time_s, phase)
         }
     }
@@ -281,17 +310,29 @@ mod tests {
         ];
         // Detection times 10, 20, ..., 110 ms: mean 60 -> 16.67 Hz, median 60.
         for (i, r) in records.iter_mut().enumerate() {
-            r.detect_ms = 10.0 * (i + 1) as f64;
-            r.latency_s = 0.1 * (i + 1) as f64;
+            r.detect_ms = Some(10.0 * (i + 1) as f64);
+            r.latency_s = Some(0.1 * (i + 1) as f64);
         }
         // A frame that was not detected cannot add a candidate or a jump, even if set.
         records[1].candidate_wrong = Some(true);
         records[1].normal_jump = Some(true);
+        // One observation rejected by the gate, one the filter could not judge.
+        records[5].gated = Some(true);
+        records[8].gated = None;
+        // Ticks without a frame count for the phases, not for the frame metrics.
+        records.extend([
+            tick(0.5, Phase::Takeoff),
+            tick(4.5, Phase::Approach),
+            tick(10.5, Phase::Landed),
+        ]);
+        records.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
 
         let s = RunSummary::from_records(&records);
+        assert_eq!(s.ticks, 14);
         assert_eq!(s.frames, 11);
         assert_eq!(s.detections, 5);
-        assert_eq!(s.duration_s, 10.0);
+        assert_eq!(s.duration_s, 10.5);
+        // 10 frame intervals over the 10 s from the first frame to the last.
         assert!(close(s.frame_rate_hz, 1.0));
         assert_eq!(s.judged_candidates, 4);
         assert!(close(s.wrong_candidate_rate, 0.25));
@@ -302,6 +343,8 @@ mod tests {
         assert!(close(s.latency_s_median, 0.6));
         // rank 0.95 * 10 = 9.5 between 1.0 and 1.1.
         assert!(close(s.latency_s_p95, 1.05));
+        assert_eq!(s.observations, 4);
+        assert!(close(s.gated_rate, 0.25));
         assert_eq!(s.searches, 2);
         let phases: Vec<_> = s.phase_durations_s.iter().collect();
         assert_eq!(
@@ -311,7 +354,7 @@ mod tests {
                 (Phase::Search, 3.0),
                 (Phase::Approach, 3.0),
                 (Phase::Descent, 2.0),
-                (Phase::Landed, 0.0),
+                (Phase::Landed, 0.5),
             ]
         );
         assert_eq!(s.phase_durations_s.get(Phase::Search), Some(3.0));
@@ -326,12 +369,22 @@ mod tests {
     #[test]
     fn summary_without_denominators_has_no_rates() {
         let s = RunSummary::from_records(&[]);
-        assert_eq!(s.frames, 0);
+        assert_eq!((s.ticks, s.frames), (0, 0));
         assert_eq!(s.frame_rate_hz, None);
         assert_eq!(s.wrong_candidate_rate, None);
         assert_eq!(s.discontinuity_rate, None);
+        assert_eq!(s.gated_rate, None);
         assert_eq!(s.detect_hz, None);
         assert!(s.phase_durations_s.is_empty());
+
+        // Ticks but no frame yet: phases, and no frame metric at all.
+        let s = RunSummary::from_records(&[tick(0.0, Phase::Takeoff), tick(0.05, Phase::Takeoff)]);
+        assert_eq!((s.ticks, s.frames, s.detections), (2, 0, 0));
+        assert_eq!(s.frame_rate_hz, None);
+        assert_eq!(s.detect_ms_median, None);
+        assert_eq!(s.latency_s_median, None);
+        assert_eq!(s.latency_s_p95, None);
+        assert_eq!(s.phase_durations_s.get(Phase::Takeoff), Some(0.05));
 
         // Detections on a real vehicle: no truth, so no wrong-candidate rate.
         let s = RunSummary::from_records(&[

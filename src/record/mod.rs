@@ -1,6 +1,6 @@
-//! Per-frame records of a run: one [`FrameRecord`] per processed frame, saved as CSV
-//! ([`csv`]), summarised into run metrics ([`metrics`]) and drawn as the paper's figures
-//! ([`plots`]).
+//! Records of a run: one [`FrameRecord`] per control tick, with or without a new camera frame,
+//! saved as CSV ([`csv`]), summarised into run metrics ([`metrics`]) and drawn as the paper's
+//! figures ([`plots`]).
 //!
 //! This module owns the record's columns (their names carry their units) and the file formats.
 //! The phase names are not its own: a record holds a [`Phase`], whose table lives in
@@ -10,7 +10,9 @@
 //!
 //! The design decision a reader would question: the plots read records, never live pipeline
 //! state, so a saved CSV can be plotted again exactly as the run that wrote it. The records are
-//! therefore flat SI scalars with `Option` for "not measured in this frame" (an empty CSV cell).
+//! therefore flat SI scalars with `Option` for "not measured on this tick" (an empty CSV cell):
+//! a tick without a new frame still records the phase, the command, the telemetry and the
+//! predicted target, and leaves the frame's columns empty.
 
 pub mod build;
 pub mod csv;
@@ -27,25 +29,27 @@ pub use self::plots::{
     PlotError,
 };
 
-/// One processed frame: what was detected, what the pose stage and the controller made of it,
-/// and (in the simulator) the truth.
+/// One control tick: the phase, the command sent and the telemetry; the new camera frame, if one
+/// arrived, with what was detected in it and what the pose stage and the filter made of it; the
+/// filtered target the controller steered on; and (in the simulator) the truth.
 ///
 /// Positions are in the level frame (east = right, north = forward, up; turned with the drone's
-/// heading), from the camera to the pad centre. `None` means "not measured in this frame" and is
-/// written as an empty CSV cell. Column names are the field names.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+/// heading), from the camera to the pad centre. `None` means "not measured on this tick" (no new
+/// frame, nothing detected, or no truth) and is written as an empty CSV cell. Column names are
+/// the field names.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrameRecord {
-    /// When the frame was processed, on the run clock (s since the run started).
+    /// When the tick ran, on the run clock (s since the run started).
     pub time_s: f64,
-    /// The frame's sequence number from its source.
-    pub seq: u64,
-    /// When the frame was captured, on the run clock (s).
-    pub capture_time_s: f64,
-    /// The controller's phase after this frame; written as its name (`yaw_align`).
+    /// The new frame's sequence number from its source; `None` on a tick without a new frame.
+    pub frame_seq: Option<u64>,
+    /// When the new frame was captured, on the run clock (s); `None` without a new frame.
+    pub capture_time_s: Option<f64>,
+    /// The controller's phase after this tick; written as its name (`yaw_align`).
     pub phase: Phase,
-    /// Whether the pad was detected in this frame.
+    /// Whether the pad was detected in the new frame (false without a new frame).
     pub detected: bool,
-    /// How many of the pad's markers were detected in this frame.
+    /// How many of the pad's markers were detected in the new frame (0 without one).
     pub markers: u32,
     /// Measured position target (camera to pad), level frame east (m).
     pub target_east_m: Option<f64>,
@@ -53,25 +57,36 @@ pub struct FrameRecord {
     pub target_north_m: Option<f64>,
     /// Measured position target, level frame up; the pad below gives < 0 (m).
     pub target_up_m: Option<f64>,
-    /// Position target after prediction and filtering (what the controller used), east (m).
+    /// Position target predicted to this tick by the pad filter (what the controller used),
+    /// east (m); present on ticks without a frame too, while the pad is tracked.
     pub filtered_east_m: Option<f64>,
-    /// Position target after prediction and filtering, north (m).
+    /// Position target predicted to this tick, north (m).
     pub filtered_north_m: Option<f64>,
-    /// Position target after prediction and filtering, up (m).
+    /// Position target predicted to this tick, up (m).
     pub filtered_up_m: Option<f64>,
+    /// Norm of the pad filter's position innovation for this frame's observation: measured
+    /// minus estimated pad position, odometry frame (m). `None` when the filter had no estimate
+    /// to compare with (its first observation) or there was no observation.
+    pub innovation_m: Option<f64>,
+    /// That innovation in standard deviations of its predicted spread (dimensionless).
+    pub innovation_sigma: Option<f64>,
+    /// The filter rejected this frame's observation (outside its gate); `None` without an
+    /// observation.
+    pub gated: Option<bool>,
     /// The pad centre's image position, normalised to [-1, 1], 0 at the centre, + right.
     pub u: Option<f64>,
     /// The pad centre's image position, normalised to [-1, 1], 0 at the centre, + down.
     pub v: Option<f64>,
     /// The pad's measured yaw relative to the drone's heading, + clockwise from above (rad).
     pub yaw_rad: Option<f64>,
-    /// Simulator truth at capture time, east (m); `None` on real vehicles.
+    /// Simulator truth at the frame's capture, east (m); `None` on real vehicles and without a
+    /// frame.
     pub true_east_m: Option<f64>,
-    /// Simulator truth at capture time, north (m); `None` on real vehicles.
+    /// Simulator truth at the frame's capture, north (m).
     pub true_north_m: Option<f64>,
-    /// Simulator truth at capture time, up (m); `None` on real vehicles.
+    /// Simulator truth at the frame's capture, up (m).
     pub true_up_m: Option<f64>,
-    /// Simulator truth at capture time, pad yaw relative to heading, + clockwise (rad); `None` on real vehicles.
+    /// Simulator truth at the frame's capture, pad yaw relative to heading, + clockwise (rad).
     pub true_yaw_rad: Option<f64>,
     /// Which pose candidate (0 or 1, in detector order) the pose stage chose.
     pub chosen_candidate: Option<u8>,
@@ -85,7 +100,7 @@ pub struct FrameRecord {
     pub reprojection_rms_px: Option<f64>,
     /// RMS reprojection error of the other candidate (px).
     pub other_rms_px: Option<f64>,
-    /// Commanded forward velocity, body frame (m/s).
+    /// Commanded forward velocity sent on this tick, body frame (m/s).
     pub cmd_forward_mps: f64,
     /// Commanded rightward velocity, body frame (m/s).
     pub cmd_right_mps: f64,
@@ -95,58 +110,17 @@ pub struct FrameRecord {
     pub cmd_yaw_rate_dps: f64,
     /// Commanded gimbal tilt rate, + tilts up (deg/s).
     pub cmd_gimbal_tilt_rate_dps: f64,
-    /// The vehicle's height above the takeoff point (m).
+    /// The vehicle's height above the takeoff point at this tick (m).
     pub height_m: f64,
     /// The vehicle's heading, 0 = north, + clockwise seen from above (deg).
     pub heading_deg: f64,
     /// The gimbal's tilt relative to the horizon, 0 = forward, negative = down (deg); `None` when not reported.
     pub gimbal_tilt_deg: Option<f64>,
-    /// Wall time the detector spent on this frame (ms).
-    pub detect_ms: f64,
-    /// Time from the frame's capture to the command computed from it (s).
-    pub latency_s: f64,
-}
-
-impl Default for FrameRecord {
-    /// A takeoff frame with nothing detected, neutral commands and zero times.
-    fn default() -> Self {
-        FrameRecord {
-            time_s: 0.0,
-            seq: 0,
-            capture_time_s: 0.0,
-            phase: Phase::Takeoff,
-            detected: false,
-            markers: 0,
-            target_east_m: None,
-            target_north_m: None,
-            target_up_m: None,
-            filtered_east_m: None,
-            filtered_north_m: None,
-            filtered_up_m: None,
-            u: None,
-            v: None,
-            yaw_rad: None,
-            true_east_m: None,
-            true_north_m: None,
-            true_up_m: None,
-            true_yaw_rad: None,
-            chosen_candidate: None,
-            candidate_wrong: None,
-            normal_jump: None,
-            reprojection_rms_px: None,
-            other_rms_px: None,
-            cmd_forward_mps: 0.0,
-            cmd_right_mps: 0.0,
-            cmd_up_mps: 0.0,
-            cmd_yaw_rate_dps: 0.0,
-            cmd_gimbal_tilt_rate_dps: 0.0,
-            height_m: 0.0,
-            heading_deg: 0.0,
-            gimbal_tilt_deg: None,
-            detect_ms: 0.0,
-            latency_s: 0.0,
-        }
-    }
+    /// Wall time the detector spent on the new frame (ms); `None` without a new frame.
+    pub detect_ms: Option<f64>,
+    /// Time from the new frame's capture to the command computed from it (s); `None` without a
+    /// new frame.
+    pub latency_s: Option<f64>,
 }
 
 /// A maximal run of consecutive records in one phase: `[start_s, end_s)` on the run clock.

@@ -863,8 +863,8 @@ mod tests {
                 let det = |x: f64| detected.then_some(x);
                 FrameRecord {
                     time_s: t + 0.6,
-                    seq: i,
-                    capture_time_s: t,
+                    frame_seq: Some(i),
+                    capture_time_s: Some(t),
                     phase,
                     detected,
                     markers: if detected { 4 } else { 0 },
@@ -915,8 +915,11 @@ mod tests {
                     height_m: 1.2 + up + 1.2,
                     heading_deg: 180.0,
                     gimbal_tilt_deg: Some(-45.0),
-                    detect_ms: 55.0 + (i % 11) as f64,
-                    latency_s: 0.6,
+                    innovation_m: det(noise),
+                    innovation_sigma: det(noise * 20.0),
+                    gated: detected.then_some(jump),
+                    detect_ms: Some(55.0 + (i % 11) as f64),
+                    latency_s: Some(0.6),
                 }
             })
             .collect()

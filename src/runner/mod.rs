@@ -29,7 +29,7 @@ use crate::control::controller::{Action, ControlCounters, ControlInput, PhaseCon
 use crate::control::phase::Phase;
 use crate::control::profile::ControlConfig;
 use crate::fiducial::{Detector, MarkerObservation, MarkerSpec};
-use crate::pose::filter::{MotionHistory, PadTracker, TrackedPad, TrackerConfig};
+use crate::pose::filter::{MotionHistory, PadTracker, TrackedPad, TrackerConfig, TrackerUpdate};
 use crate::pose::level_pad::{PadEstimate, PadPoseStage, PoseConfig};
 use crate::record::build::{FrameFacts, RecordBuilder, TickFacts};
 use crate::record::FrameRecord;
@@ -194,6 +194,7 @@ struct Seen {
     frame: Frame,
     detect_ms: f64,
     estimate: Option<PadEstimate>,
+    update: Option<TrackerUpdate>,
 }
 
 impl Loop {
@@ -275,8 +276,9 @@ impl Loop {
         let estimate = self
             .stage
             .update(frame.capture_time, &self.observations, attitude.as_ref());
+        let mut update = None;
         if let Some(e) = &estimate {
-            self.tracker.update(&e.observation, &self.motion);
+            update = Some(self.tracker.update(&e.observation, &self.motion));
             io.vehicle
                 .report_target(&e.observation)
                 .context("reporting the target")?;
@@ -287,6 +289,7 @@ impl Loop {
             frame,
             detect_ms,
             estimate,
+            update,
         })
     }
 
@@ -429,6 +432,7 @@ impl Loop {
             frame: &s.frame,
             detect_ms: s.detect_ms,
             estimate: s.estimate.as_ref(),
+            update: s.update,
             truth: io.truth.and_then(|t| t.frame_truth(s.frame.seq)),
         });
         self.records.push(&TickFacts {
