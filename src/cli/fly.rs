@@ -16,7 +16,7 @@ use crate::fiducial;
 use crate::pad::Pad;
 use crate::pose::level_pad::PoseConfig;
 use crate::record::csv::CsvRecorder;
-use crate::record::metrics::RunSummary;
+use crate::record::metrics::{PhaseDurations, RunSummary};
 use crate::record::{plots, FrameRecord};
 use crate::runner::{self, Hooks, Parts, RunConfig, StopReason};
 use crate::sim::scenario::Scenario;
@@ -50,24 +50,26 @@ pub struct FlyReport {
     pub stop: StopReason,
     /// The last phase reached.
     pub final_phase: &'static str,
-    /// Seconds in each phase.
-    pub phase_durations_s: serde_json::Map<String, serde_json::Value>,
-    /// Times the search phase was entered.
-    pub searches: u32,
+    /// Seconds in each phase entered, keyed by phase name, in phase order (from the records).
+    pub phase_durations_s: PhaseDurations,
+    /// Times the search phase was entered (from the records).
+    pub searches: usize,
     /// Times the pad was lost while tracking it.
     pub pad_losses: u32,
     /// Frames processed.
     pub frames: usize,
     /// Frames in which the pad was detected.
     pub detections: usize,
-    /// Fraction of detections whose chosen candidate was wrong (simulator truth).
-    pub wrong_candidate_rate: f64,
-    /// Fraction of consecutive detections whose pad normal jumped by more than 20 deg.
-    pub discontinuity_rate: f64,
-    /// Median detection time per frame, milliseconds (this machine).
-    pub detect_ms_median: f64,
-    /// Median capture-to-command latency, seconds.
-    pub latency_s_median: f64,
+    /// Fraction of detections whose chosen candidate was wrong (simulator truth); `None` (JSON
+    /// null) when no detection could be judged.
+    pub wrong_candidate_rate: Option<f64>,
+    /// Fraction of consecutive detections whose pad normal jumped by more than 20 deg; `None`
+    /// without a pair of detections.
+    pub discontinuity_rate: Option<f64>,
+    /// Median detection time per frame, milliseconds (this machine); `None` without frames.
+    pub detect_ms_median: Option<f64>,
+    /// Median capture-to-command latency, seconds; `None` without frames.
+    pub latency_s_median: Option<f64>,
     /// Simulated seconds per wall-clock second.
     pub sim_speed: f64,
 }
@@ -178,10 +180,6 @@ pub fn fly_recorded(
     let wall_s = wall.elapsed().as_secs_f64();
     let touchdown = rig.truth.as_ref().and_then(|t| t.touchdown());
     let summary = RunSummary::from_records(&outcome.records);
-    let mut phase_durations_s = serde_json::Map::new();
-    for (name, d) in summary.phase_durations_s.iter() {
-        phase_durations_s.insert(name.name().to_string(), serde_json::json!(d));
-    }
     let end_s = outcome.end_time.as_secs_f64();
     let report = FlyReport {
         backend: args.backend.name(),
@@ -196,15 +194,15 @@ pub fn fly_recorded(
         time_to_land_s: touchdown.map(|t| t.time_s),
         stop: outcome.stop,
         final_phase: outcome.final_phase.name(),
-        phase_durations_s,
-        searches: outcome.counters.searches,
+        phase_durations_s: summary.phase_durations_s,
+        searches: summary.searches,
         pad_losses: outcome.counters.pad_losses,
         frames: summary.frames,
         detections: summary.detections,
-        wrong_candidate_rate: summary.wrong_candidate_rate.unwrap_or(0.0),
-        discontinuity_rate: summary.discontinuity_rate.unwrap_or(0.0),
-        detect_ms_median: summary.detect_ms_median.unwrap_or(0.0),
-        latency_s_median: summary.latency_s_median.unwrap_or(0.0),
+        wrong_candidate_rate: summary.wrong_candidate_rate,
+        discontinuity_rate: summary.discontinuity_rate,
+        detect_ms_median: summary.detect_ms_median,
+        latency_s_median: summary.latency_s_median,
         sim_speed: if wall_s > 0.0 { end_s / wall_s } else { 0.0 },
     };
     Ok((report, outcome.records))

@@ -80,6 +80,15 @@ fn default_fly_json_lands_on_the_pad_precisely() {
         assert!(v.get(key).is_some(), "missing {key}: {v}");
     }
     assert_eq!(v["on_pad"], true);
+    // A rate without data is null, never a made-up 0; this flight has frames and detections.
+    for key in [
+        "wrong_candidate_rate",
+        "discontinuity_rate",
+        "detect_ms_median",
+        "latency_s_median",
+    ] {
+        assert!(v[key].is_f64(), "{key} is not a number: {v}");
+    }
     let err = v["touchdown_error_m"].as_f64().expect("a number");
     assert!(err < DEFAULT_TOUCHDOWN_ERROR_M, "touchdown error {err}");
     let phases = v["phase_durations_s"].as_object().expect("object");
@@ -168,15 +177,15 @@ fn whycode_multi_flies_every_phase_and_lands() {
     )
     .expect("flight runs");
     for p in [
-        "search",
-        "approach",
-        "yaw_align",
-        "descent",
-        "landing_commit",
+        Phase::Search,
+        Phase::Approach,
+        Phase::YawAlign,
+        Phase::Descent,
+        Phase::LandingCommit,
     ] {
         assert!(
-            r.phase_durations_s.contains_key(p),
-            "phase {p} missing: {:?}",
+            r.phase_durations_s.get(p).is_some(),
+            "phase {p:?} missing: {:?}",
             r.phase_durations_s
         );
     }
