@@ -110,7 +110,7 @@ pub struct FlyArgs {
     /// A TOML file of controller settings (the `[control]` table of docs/phases.md).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Write per-frame records (frames.csv) and plots into this directory.
+    /// Write per-tick records (frames.csv) and plots into this directory.
     #[arg(long, value_name = "DIR")]
     pub log: Option<PathBuf>,
     /// Print one JSON object with the outcome on stdout.

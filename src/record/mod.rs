@@ -20,10 +20,10 @@ pub mod metrics;
 mod plot_text;
 pub mod plots;
 
-pub use self::csv::{columns, read_records, CsvRecorder, RecordError};
-pub use self::metrics::{mean, median, percentile, std_dev, RunSummary};
 use crate::control::phase::Phase;
 
+pub use self::csv::{columns, read_records, CsvRecorder, RecordError};
+pub use self::metrics::{mean, median, percentile, std_dev, RunSummary};
 pub use self::plots::{
     control_outputs_png, discontinuities_png, touchdown_distribution_png, trajectory_png, uv_png,
     PlotError,

@@ -1,4 +1,4 @@
-//! The paper's figures as PNG files, drawn from per-frame records (method.md §3): control
+//! The paper's figures as PNG files, drawn from the per-tick records (method.md §3): control
 //! outputs, position-target trajectory, image position (u, v), orientation discontinuities, and
 //! the touchdown-distance distribution per fiducial system.
 //!
