@@ -1104,6 +1104,29 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_saved_csv_plots_the_same_figures() {
+        let dir = TempDir::new("replot");
+        let records = synthetic_run();
+        let csv = dir.file("run.csv");
+        let mut rec = crate::record::CsvRecorder::create(&csv).expect("create");
+        for r in &records {
+            rec.write(r).expect("write");
+        }
+        rec.finish().expect("finish");
+        let read = crate::record::read_records(&csv).expect("read back");
+        let (live, saved) = (dir.file("live.png"), dir.file("saved.png"));
+        for plot in [control_outputs_png, trajectory_png] {
+            plot(&records, &live).expect("plot");
+            plot(&read, &saved).expect("plot");
+            let bytes = |p: &Path| std::fs::read(p).expect("written");
+            assert!(
+                bytes(&live) == bytes(&saved),
+                "the saved run plots differently"
+            );
+        }
+    }
+
     /// Writes the example figures of a synthetic run, re-plotted from its saved CSV, to
     /// `$TMPDIR/fiducial-lander-example-plots/` for a person to look at. Run with
     /// `cargo test --release --lib record::plots -- --ignored`.
