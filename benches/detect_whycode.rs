@@ -7,7 +7,7 @@ mod scene;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use fiducial_lander::camera::CameraModel;
-use fiducial_lander::fiducial::whycode::{WhycodeDetector, BUNDLE_ID};
+use fiducial_lander::fiducial::whycode::WhycodeDetector;
 use fiducial_lander::fiducial::{Detector, Kind};
 use fiducial_lander::pad::{Pad, PadConfig};
 use fiducial_lander::sim::render::{RenderOptions, Renderer};
@@ -38,9 +38,8 @@ fn detect(c: &mut Criterion) {
         let mut det = WhycodeDetector::new(kind, &camera, pad.markers()).expect("builds");
         let mut out = Vec::with_capacity(8);
         det.detect(&seen, &mut out).expect("right size");
-        let members = out.iter().filter(|o| o.id != BUNDLE_ID).count();
         assert_eq!(
-            members,
+            out.len(),
             pad.markers().len(),
             "{kind}: the bench scene must be detected"
         );

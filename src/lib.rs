@@ -4,18 +4,24 @@
 //! ```text
 //! FrameSource ──Frame──▶ Detector ──MarkerObservation──▶ pose ──PadObservation──▶ control
 //!  (camera/, sim/)        (fiducial/)                     (pose/)                 (control/)
-//!                                                                                    │ Command
-//!                                                                                    ▼
+//!                              │                             │                       │ Command
+//!                              └───────▶ geometry/ ◀─────────┘                       ▼
 //!                                               runner.rs: the one loop ◀──▶ Vehicle (vehicle/, sim/)
 //! ```
+//! `geometry/` is the pose mathematics of planar markers that detectors and the pose stage
+//! share: IPPE, the circle pose, [`geometry::PoseCandidate`] and the pad bundle fits (square tags
+//! and circles).
+//!
 //! Dependencies point down the pipeline only: `control` never imports `vehicle`, `fiducial`
-//! never imports `sim`.
+//! never imports `sim`, and `pose` may import `fiducial` but `fiducial` never imports `pose`
+//! (what both need is in `geometry`).
 #![warn(missing_docs)]
 
 pub mod camera;
 pub mod cli;
 pub mod control;
 pub mod fiducial;
+pub mod geometry;
 pub mod pad;
 pub mod pose;
 pub mod record;

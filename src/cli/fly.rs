@@ -141,8 +141,6 @@ pub fn fly_recorded(
         pose: PoseConfig {
             ambiguity: args.ambiguity,
             use_camera_attitude: !args.no_camera_attitude,
-            pad_observation_id: (args.marker == fiducial::Kind::WhycodeMulti)
-                .then_some(fiducial::whycode::BUNDLE_ID),
             ..PoseConfig::default()
         },
         control,

@@ -18,9 +18,10 @@ use nalgebra::Point2;
 
 use super::families::{tag_custom24h10, OwnedCFamily};
 use super::tag_family::BuiltinFamily;
-use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec, PoseCandidate};
+use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec};
 use crate::camera::CameraModel;
-use crate::pose::ippe::ippe_square;
+use crate::geometry::ippe::ippe_square;
+use crate::geometry::{MarkerShape, PoseCandidate};
 use crate::types::Frame;
 
 /// The C library puts pixel centres at (i + 0.5, j + 0.5); OpenCV at (i, j) (fiducials.md §10.1).
@@ -416,6 +417,7 @@ impl Detector for AprilTagDetector {
             });
             out.push(MarkerObservation {
                 id,
+                shape: MarkerShape::Square,
                 image_points,
                 size_m: spec.size_m,
                 pose_candidates,
@@ -430,7 +432,8 @@ impl Detector for AprilTagDetector {
 mod tests {
     use super::*;
     use crate::fiducial::tag_family::{Cell, TagFamily};
-    use crate::pose::ippe::square_object_points;
+    use crate::geometry::bundle::BundleSolver;
+    use crate::geometry::ippe::square_object_points;
     use crate::types::Timestamp;
     use image::{GrayImage, Luma};
     use nalgebra::{UnitQuaternion, Vector2, Vector3};
@@ -727,7 +730,14 @@ mod tests {
         let mut ids: Vec<u32> = out.iter().map(|o| o.id).collect();
         ids.sort();
         assert_eq!(ids, vec![1, 2]);
-        let b = crate::pose::bundle::bundle_pose(&out, &pad, &cam).expect("a pose");
+        // The fit the pose stage makes of these members.
+        let mut members: Vec<_> = out
+            .iter()
+            .map(|o| o.bundle_member(pad.iter().find(|s| s.id == o.id).expect("member")))
+            .collect();
+        let b = BundleSolver::new(pad.len())
+            .solve(MarkerShape::Square, &cam, &mut members)
+            .expect("a pose");
         assert_eq!(b.members, 2);
         let err = b.candidates[0].rotation.angle_to(&rot).to_degrees();
         assert!(err < NESTED_ROTATION_TOL_DEG, "{err} deg");

@@ -3,16 +3,23 @@
 //!
 //! Choosing between the candidates is not the detector's last word: each detector orders them by
 //! its own rule (fiducials.md §6, §10.3), and the pose stage may re-choose with gravity.
+//!
+//! Detectors report only markers they saw. A pad made of several markers (nested AprilTags,
+//! WhyCode Multi) is fitted by the pose stage from its members' image points; the pose
+//! mathematics both sides need (IPPE, circle pose, bundle fits) lives below both, in
+//! [`crate::geometry`], so this module never imports `pose`.
 
 pub mod apriltag;
 pub mod families;
 pub mod tag_family;
 pub mod whycode;
 
-use nalgebra::{Point2, UnitQuaternion, Vector3};
+use nalgebra::Point2;
 use thiserror::Error;
 
 use crate::camera::CameraModel;
+use crate::geometry::bundle::BundleMember;
+use crate::geometry::{MarkerShape, PoseCandidate};
 use crate::types::Frame;
 
 /// A marker detector. Implementations size their scratch buffers when built.
@@ -30,27 +37,13 @@ pub trait Detector: Send {
     ) -> Result<(), DetectError>;
 }
 
-/// One pose of a marker that fits its image: `p_cam = rotation * p_marker + translation`.
-///
-/// Marker frame (fiducials.md §0): origin at the marker centre, x right of the printed page, y
-/// toward its bottom edge, z into the page.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PoseCandidate {
-    /// Rotation of `cam_from_marker`.
-    pub rotation: UnitQuaternion<f64>,
-    /// Marker centre in the optical frame, metres.
-    pub translation_m: Vector3<f64>,
-    /// RMS reprojection error over the marker's image points, pixels.
-    pub reprojection_rms_px: f64,
-    /// The system-specific score that ranked it (lower is better; for IPPE, the RMS error).
-    pub score: f64,
-}
-
 /// One detected marker.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MarkerObservation {
     /// The decoded identity.
     pub id: u32,
+    /// What the image points are (and which bundle fit the pose stage uses).
+    pub shape: MarkerShape,
     /// Distorted pixel positions (OpenCV convention). Square tags: the corners in IPPE_SQUARE
     /// order, the images of (-s/2, +s/2), (+s/2, +s/2), (+s/2, -s/2), (-s/2, -s/2). Circles: the
     /// ellipse centre, the two ends of its major axis, one end of its minor axis.
@@ -62,6 +55,20 @@ pub struct MarkerObservation {
     pub pose_candidates: [PoseCandidate; 2],
     /// Detection confidence (AprilTag: decision margin), larger is better.
     pub quality: f64,
+}
+
+impl MarkerObservation {
+    /// This marker as a member of its pad's bundle, at `spec`'s place and size.
+    pub fn bundle_member(&self, spec: &MarkerSpec) -> BundleMember {
+        BundleMember {
+            id: self.id,
+            offset_m: spec.offset_m,
+            size_m: spec.size_m,
+            image_points: self.image_points,
+            candidates: self.pose_candidates,
+            quality: self.quality,
+        }
+    }
 }
 
 /// The fiducial systems. Also the CLI's `--marker` values.

@@ -1,270 +1,122 @@
-//! One pose for a pad made of several square markers (a nested AprilTag pad), from every corner
-//! of every member seen (fiducials.md §1.4 "ours", §11 processing).
+//! The pad's members in one frame, and the pad pose fitted from all of them: the pose stage's side
+//! of [`crate::geometry::bundle`], for every fiducial system.
 //!
-//! It owns the members' size-consistency check and the joint evaluation of all members'
-//! candidate rotations; it refuses to choose between the final two candidates (§10.3 belongs to
-//! the candidate stage) and to run a non-linear fit: every candidate rotation comes from some
-//! member's IPPE pair, and only the translation is re-solved over all corners.
+//! It owns matching the detector's observations to the pad layout (by id; other ids are
+//! ignored) and the buffer of this frame's members; it refuses the fit maths (`geometry`) and the
+//! choice between the pad's two candidates (`pose::ambiguity`).
 //!
-//! Design decision: the pad is assumed rigid and planar with every member in the pad plane at
-//! `MarkerSpec::offset_m`, unrotated; the member rotations are therefore candidates for the pad
-//! rotation as they are, and a small member's noisy rotation is judged by how well it explains
-//! the big member's corners. At most [`MAX_MEMBERS`] members are used, in fixed-size buffers, so
-//! the per-frame path does not allocate.
+//! Design decision: the pose stage, not the detector, fits the pad. Detectors report only the
+//! markers they saw, each with its image points and both candidates, so square tags and circles
+//! share one bundle design and the fit is chosen by the members' shape. The members' re-pick
+//! against the fitted pad (fiducials.md §6.3 step 4, W1) is written into the buffer kept here
+//! ([`PadBundle::members`]), the members as the pose stage used them. The buffer and the fits'
+//! scratch are sized when the stage is built, so the per-frame path does not allocate.
 
-use nalgebra::{Point2, UnitQuaternion, Vector3};
-
-use super::ippe::{reprojection_rms, solve_translation, square_object_points};
 use crate::camera::CameraModel;
-use crate::fiducial::{MarkerObservation, MarkerSpec, PoseCandidate};
+use crate::fiducial::{MarkerObservation, MarkerSpec};
+use crate::geometry::bundle::{BundleMember, BundlePose, BundleSolver, MAX_MEMBERS};
 
-/// Members' image sizes must match their configured size ratio within this fraction (§11).
-pub const SIZE_RATIO_TOLERANCE: f64 = 0.20;
-
-/// The two kept rotations must differ by more than this, radians (§1.4: 5 deg).
-pub const MIN_CANDIDATE_SEPARATION_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
-
-/// Most members a bundle uses; further observations (by order) are ignored. Nested pads have 2-4.
-pub const MAX_MEMBERS: usize = 12;
-
-/// The pad's pose from its members.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BundlePose {
-    /// The best candidate first, then the best one more than 5 deg away from it (or, when no
-    /// rotation is that far, the next best). `rotation` is `cam_from_pad`, `translation_m` the pad
-    /// origin in the optical frame; errors are over all members' corners, pixels.
-    pub candidates: [PoseCandidate; 2],
-    /// How many members contributed.
-    pub members: u32,
+/// The pad's layout, this frame's members and the fit's scratch.
+#[derive(Debug, Clone)]
+pub struct PadBundle {
+    specs: Vec<MarkerSpec>,
+    members: Vec<BundleMember>,
+    solver: BundleSolver,
 }
 
-/// One member: its observation, its spec, its normalised corners and image side length.
-#[derive(Clone, Copy)]
-struct Member<'a> {
-    obs: &'a MarkerObservation,
-    spec: &'a MarkerSpec,
-    corners_norm: [Point2<f64>; 4],
-    side_norm: f64,
-}
+impl PadBundle {
+    /// A bundle for a pad made of `specs` (at most [`MAX_MEMBERS`] of them are used per frame).
+    pub fn new(specs: &[MarkerSpec]) -> Self {
+        let capacity = specs.len().clamp(1, MAX_MEMBERS);
+        PadBundle {
+            specs: specs.to_vec(),
+            members: Vec::with_capacity(capacity),
+            solver: BundleSolver::new(capacity),
+        }
+    }
 
-/// The pad pose from the observations of its members (`specs`, matched by id; observations of
-/// other ids are ignored), seen by `camera`. Members whose image size disagrees with the others
-/// are dropped (§11 step 2). `None` when no member is left.
-pub fn bundle_pose(
-    observations: &[MarkerObservation],
-    specs: &[MarkerSpec],
-    camera: &CameraModel,
-) -> Option<BundlePose> {
-    let mut slots: [Option<Member>; MAX_MEMBERS] = [None; MAX_MEMBERS];
-    let mut n = 0;
-    for obs in observations {
-        if n == MAX_MEMBERS {
-            break;
+    /// The pad pose from every observation of one of its members, `None` when none was seen (or
+    /// the fit refused them). Members of a shape other than the first member's are ignored: one
+    /// pad is one fiducial system.
+    pub fn fit(
+        &mut self,
+        observations: &[MarkerObservation],
+        camera: &CameraModel,
+    ) -> Option<BundlePose> {
+        self.members.clear();
+        let mut shape = None;
+        for obs in observations {
+            if self.members.len() == self.members.capacity() {
+                break;
+            }
+            let Some(spec) = self.specs.iter().find(|s| s.id == obs.id) else {
+                continue;
+            };
+            if *shape.get_or_insert(obs.shape) == obs.shape {
+                self.members.push(obs.bundle_member(spec));
+            }
         }
-        let Some(spec) = specs.iter().find(|s| s.id == obs.id) else {
-            continue;
-        };
-        let corners_norm = obs.image_points.map(|p| camera.normalise(&p));
-        let side_norm = (0..4)
-            .map(|k| (corners_norm[(k + 1) % 4] - corners_norm[k]).norm())
-            .sum::<f64>()
-            / 4.0;
-        if !(side_norm.is_finite() && side_norm > 0.0 && spec.size_m > 0.0) {
-            continue;
-        }
-        slots[n] = Some(Member {
-            obs,
-            spec,
-            corners_norm,
-            side_norm,
-        });
-        n += 1;
+        self.solver.solve(shape?, camera, &mut self.members)
     }
-    let found = slots;
-    let keep = consistent_subset(&found[..n]);
-    let mut members: [Option<Member>; MAX_MEMBERS] = [None; MAX_MEMBERS];
-    let mut m = 0;
-    for (i, member) in found[..n].iter().enumerate() {
-        if keep & (1 << i) != 0 {
-            members[m] = *member;
-            m += 1;
-        }
-    }
-    let members = &members[..m];
-    let focal_px = camera.focal_px();
-    match members {
-        [] => None,
-        [Some(only)] => Some(BundlePose {
-            candidates: only.obs.pose_candidates.map(|c| to_pad_frame(c, only.spec)),
-            members: 1,
-        }),
-        _ => Some(joint_pose(members, focal_px)),
-    }
-}
 
-/// A member's candidate, moved from its own centre to the pad origin.
-fn to_pad_frame(c: PoseCandidate, spec: &MarkerSpec) -> PoseCandidate {
-    let offset = Vector3::new(spec.offset_m.x, spec.offset_m.y, 0.0);
-    PoseCandidate {
-        translation_m: c.translation_m - c.rotation * offset,
-        ..c
-    }
-}
-
-/// The largest set of members whose pairwise size ratios agree (§11 step 2), as a bit mask; ties
-/// go to the set with the larger total detection quality, then to the earlier members.
-fn consistent_subset(found: &[Option<Member>]) -> u32 {
-    let n = found.len();
-    let agrees = |i: usize, j: usize| -> bool {
-        let (Some(a), Some(b)) = (&found[i], &found[j]) else {
-            return false;
-        };
-        let observed = a.side_norm / b.side_norm;
-        let configured = a.spec.size_m / b.spec.size_m;
-        (observed / configured - 1.0).abs() <= SIZE_RATIO_TOLERANCE
-    };
-    let mut pair_ok = [[false; MAX_MEMBERS]; MAX_MEMBERS];
-    for (i, row) in pair_ok.iter_mut().enumerate().take(n) {
-        for (j, ok) in row.iter_mut().enumerate().take(n) {
-            *ok = i == j || agrees(i, j);
-        }
-    }
-    let mut best = (0u32, f64::NEG_INFINITY, 0u32);
-    for mask in 1u32..(1u32 << n) {
-        let ok = (0..n)
-            .all(|i| mask & (1 << i) == 0 || (0..n).all(|j| mask & (1 << j) == 0 || pair_ok[i][j]));
-        if !ok {
-            continue;
-        }
-        let count = mask.count_ones();
-        let quality: f64 = (0..n)
-            .filter(|i| mask & (1 << i) != 0)
-            .filter_map(|i| found[i].as_ref().map(|m| m.obs.quality))
-            .sum();
-        if count > best.0 || (count == best.0 && quality > best.1) {
-            best = (count, quality, mask);
-        }
-    }
-    best.2
-}
-
-/// §1.4 "ours": every member's candidate rotations on all members' corners, translation
-/// re-solved over all corners; the best and the best distinct second.
-fn joint_pose(members: &[Option<Member>], focal_px: f64) -> BundlePose {
-    let mut object = [Vector3::zeros(); 4 * MAX_MEMBERS];
-    let mut image = [Point2::origin(); 4 * MAX_MEMBERS];
-    let mut k = 0;
-    for m in members.iter().flatten() {
-        let offset = Vector3::new(m.spec.offset_m.x, m.spec.offset_m.y, 0.0);
-        for (p, q) in square_object_points(m.spec.size_m)
-            .iter()
-            .zip(m.corners_norm.iter())
-        {
-            object[k] = p + offset;
-            image[k] = *q;
-            k += 1;
-        }
-    }
-    let (object, image) = (&object[..k], &image[..k]);
-    let mut evaluated =
-        [(UnitQuaternion::identity(), Vector3::zeros(), f64::INFINITY); 2 * MAX_MEMBERS];
-    let mut e = 0;
-    for m in members.iter().flatten() {
-        for c in &m.obs.pose_candidates {
-            let t = solve_translation(&c.rotation, object, image);
-            let rms = reprojection_rms(&c.rotation, &t, object, image);
-            evaluated[e] = (
-                c.rotation,
-                t,
-                if rms.is_nan() { f64::INFINITY } else { rms },
-            );
-            e += 1;
-        }
-    }
-    let evaluated = &mut evaluated[..e];
-    evaluated.sort_by(|a, b| a.2.total_cmp(&b.2));
-    let best = evaluated[0];
-    let second = evaluated[1..]
-        .iter()
-        .find(|c| c.0.angle_to(&best.0) > MIN_CANDIDATE_SEPARATION_RAD)
-        .unwrap_or(&evaluated[1]);
-    let to_candidate =
-        |(rotation, translation_m, rms): (UnitQuaternion<f64>, Vector3<f64>, f64)| PoseCandidate {
-            rotation,
-            translation_m,
-            reprojection_rms_px: rms * focal_px,
-            score: rms * focal_px,
-        };
-    BundlePose {
-        candidates: [to_candidate(best), to_candidate(*second)],
-        members: members.len() as u32,
+    /// This frame's members as the last [`PadBundle::fit`] used them: after a joint fit, each
+    /// with the candidate closer to the pad normal first (W1).
+    pub fn members(&self) -> &[BundleMember] {
+        &self.members
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::*;
-    use crate::pose::ippe::ippe_square;
-    use nalgebra::Vector2;
+    use nalgebra::{UnitQuaternion, Vector2, Vector3};
     use rand::rngs::StdRng;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
 
-    /// Noise-free corners: the bundle recovers the truth to rounding.
+    use super::*;
+    use crate::fiducial::whycode::WhycodeDetector;
+    use crate::fiducial::{Detector, Kind};
+    use crate::geometry::ippe::{ippe_square, square_object_points};
+    use crate::geometry::{MarkerShape, PoseCandidate};
+    use crate::pad::whycode_art::WhycodeBundleLayout;
+    use crate::pad::{Pad, PadConfig};
+    use crate::pose::level_pad::{PadPoseStage, PoseConfig};
+    use crate::test_support::views::{marker_pose, random_views, render_view, spark_renderer};
+    use crate::types::{Frame, Timestamp};
+
+    /// Noise-free corners: the fit recovers the truth to rounding.
     const EXACT_TOL: f64 = 1e-6;
-    /// With 0.2 px corner noise on a 3-level nested pad at 40 deg tilt, the outer member's
-    /// corners pin the rotation well below a degree.
-    const NOISY_TOL_DEG: f64 = 1.0;
-    const NOISE_PX: f64 = 0.2;
-    const OUTER_M: f64 = 0.5;
+    /// The pad pose from five WhyCode members at 1.2 m: a few millimetres and about a degree.
+    const MULTI_POSITION_TOL_M: f64 = 0.01;
+    const MULTI_ANGLE_TOL_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+    /// The pad centre's image within 2 px of the truth (of 960 px across: normalised 2/480).
+    const MULTI_CENTRE_TOL_NORM: f64 = 2.0 / 480.0;
+    /// Grey noise of the ambiguity suites' frames, grey levels (a small camera's sensor noise).
+    const AMBIGUITY_NOISE: f32 = 4.0;
+    /// Most views of the Multi suite must give a pad pose.
+    const MIN_DETECTED_FRACTION: f64 = 0.95;
 
-    fn camera() -> CameraModel {
-        CameraModel::from_hfov(960, 720, 82.0)
-    }
-
-    fn spec(id: u32, size_m: f64, offset: (f64, f64)) -> MarkerSpec {
+    fn spec(id: u32, size_m: f64) -> MarkerSpec {
         MarkerSpec {
             id,
             size_m,
-            offset_m: Vector2::new(offset.0, offset.1),
+            offset_m: Vector2::zeros(),
         }
     }
 
-    fn nested() -> [MarkerSpec; 3] {
-        [
-            spec(2, OUTER_M, (0.0, 0.0)),
-            spec(1, OUTER_M / 5.0, (0.0, 0.0)),
-            spec(0, OUTER_M / 25.0, (0.0, 0.0)),
-        ]
-    }
-
-    fn pose(tilt_deg: f64, yaw_deg: f64) -> UnitQuaternion<f64> {
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt_deg.to_radians())
-            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_deg.to_radians())
-    }
-
-    /// What the detector would report for `spec` on a pad at (`rot`, `t`): corners in pixels
-    /// (optionally noisy) and the member's own IPPE pair.
-    fn observe(
+    /// What the AprilTag detector would report for a nested member `spec` at (`rot`, `t`).
+    fn square_obs(
         spec: &MarkerSpec,
         rot: &UnitQuaternion<f64>,
         t: &Vector3<f64>,
         cam: &CameraModel,
-        noise: Option<&mut StdRng>,
     ) -> MarkerObservation {
-        let offset = Vector3::new(spec.offset_m.x, spec.offset_m.y, 0.0);
-        let mut px = square_object_points(spec.size_m)
-            .map(|p| cam.project(&(rot * (p + offset) + t)).expect("in front"));
-        if let Some(rng) = noise {
-            for p in &mut px {
-                p.x += rng.random_range(-NOISE_PX..NOISE_PX);
-                p.y += rng.random_range(-NOISE_PX..NOISE_PX);
-            }
-        }
-        let norm = px.map(|p| cam.normalise(&p));
-        let poses = ippe_square(&norm, spec.size_m).expect("valid quad");
+        let px = square_object_points(spec.size_m)
+            .map(|p| cam.project(&(rot * p + t)).expect("in front"));
+        let poses = ippe_square(&px.map(|p| cam.normalise(&p)), spec.size_m).expect("a quad");
         let f = cam.focal_px();
         MarkerObservation {
             id: spec.id,
+            shape: MarkerShape::Square,
             image_points: px,
             size_m: spec.size_m,
             pose_candidates: poses.map(|p| PoseCandidate {
@@ -278,107 +130,167 @@ mod tests {
     }
 
     #[test]
-    fn nested_pad_recovers_the_truth() {
-        let cam = camera();
-        let specs = nested();
-        for (tilt, yaw, t) in [
-            (0.0, 0.0, Vector3::new(0.0, 0.0, 3.0)),
-            (25.0, 30.0, Vector3::new(0.3, -0.2, 2.5)),
-            (45.0, -100.0, Vector3::new(-0.2, 0.4, 4.0)),
-            (60.0, 170.0, Vector3::new(0.1, 0.1, 2.0)),
-        ] {
-            let rot = pose(tilt, yaw);
-            let obs: Vec<_> = specs
-                .iter()
-                .map(|s| observe(s, &rot, &t, &cam, None))
-                .collect();
-            let b = bundle_pose(&obs, &specs, &cam).expect("a pose");
-            assert_eq!(b.members, 3);
-            let best = &b.candidates[0];
-            assert!(best.rotation.angle_to(&rot) < EXACT_TOL, "tilt {tilt}");
-            assert!((best.translation_m - t).norm() < EXACT_TOL, "tilt {tilt}");
-            assert!(best.reprojection_rms_px < EXACT_TOL);
-            assert!(best.reprojection_rms_px <= b.candidates[1].reprojection_rms_px);
-            if tilt >= 25.0 {
-                let sep = b.candidates[1].rotation.angle_to(&best.rotation);
-                assert!(sep > MIN_CANDIDATE_SEPARATION_RAD, "tilt {tilt}: {sep}");
-            }
-        }
-    }
-
-    #[test]
-    fn noisy_nested_pad_is_pinned_by_the_outer_member() {
-        let cam = camera();
-        let specs = nested();
-        let mut rng = StdRng::seed_from_u64(11);
-        let rot = pose(40.0, 15.0);
-        let t = Vector3::new(0.2, 0.1, 2.5);
-        for _ in 0..50 {
-            let obs: Vec<_> = specs
-                .iter()
-                .map(|s| observe(s, &rot, &t, &cam, Some(&mut rng)))
-                .collect();
-            let b = bundle_pose(&obs, &specs, &cam).expect("a pose");
-            let err = b.candidates[0].rotation.angle_to(&rot).to_degrees();
-            assert!(err < NOISY_TOL_DEG, "{err} deg");
-        }
-    }
-
-    #[test]
-    fn member_with_inconsistent_size_is_dropped() {
-        let cam = camera();
-        let specs = nested();
-        let rot = pose(30.0, 45.0);
-        let t = Vector3::new(0.0, 0.2, 3.0);
-        let mut obs: Vec<_> = specs
-            .iter()
-            .map(|s| observe(s, &rot, &t, &cam, None))
-            .collect();
-        // The middle member's image is 1.5x too large for its configured size: a misprint or a
-        // false decode at another place; its pose would be wrong by a factor in depth.
-        let wrong = spec(1, 1.5 * OUTER_M / 5.0, (0.0, 0.0));
-        obs[1] = observe(&wrong, &rot, &t, &cam, None);
-        let b = bundle_pose(&obs, &specs, &cam).expect("a pose");
+    fn fits_the_pad_members_only() {
+        let cam = CameraModel::from_hfov(960, 720, 82.0);
+        let specs = [spec(2, 0.5), spec(1, 0.1)];
+        let rot = UnitQuaternion::from_euler_angles(0.6, 0.1, 0.4);
+        let t = Vector3::new(0.1, -0.1, 2.0);
+        let stranger = square_obs(&spec(9, 0.3), &rot, &t, &cam);
+        let circle = MarkerObservation {
+            shape: MarkerShape::Circle,
+            ..square_obs(&specs[1], &rot, &t, &cam)
+        };
+        let obs = [
+            stranger,
+            square_obs(&specs[0], &rot, &t, &cam),
+            circle,
+            square_obs(&specs[1], &rot, &t, &cam),
+        ];
+        let mut bundle = PadBundle::new(&specs);
+        let b = bundle.fit(&obs, &cam).expect("a pose");
         assert_eq!(b.members, 2);
+        assert!(b.joint);
+        let ids: Vec<u32> = bundle.members().iter().map(|m| m.id).collect();
+        assert_eq!(
+            ids,
+            [2, 1],
+            "the stranger and the other shape are not members"
+        );
         assert!(b.candidates[0].rotation.angle_to(&rot) < EXACT_TOL);
         assert!((b.candidates[0].translation_m - t).norm() < EXACT_TOL);
-        // Within tolerance, a member stays: a 10 % size error is accepted.
-        let near = spec(1, 1.1 * OUTER_M / 5.0, (0.0, 0.0));
-        obs[1] = observe(&near, &rot, &t, &cam, None);
-        assert_eq!(bundle_pose(&obs, &specs, &cam).expect("a pose").members, 3);
+        assert!(bundle.fit(&obs[..1], &cam).is_none());
+        assert!(bundle.fit(&[], &cam).is_none());
+        assert!(bundle.members().is_empty());
+    }
+
+    fn multi_pad() -> (Pad, Vec<MarkerSpec>) {
+        let specs = WhycodeBundleLayout::bundle_for_pad_width(0.36)
+            .expect("valid")
+            .markers();
+        let pad = Pad::new(Kind::WhycodeMulti, &PadConfig::default()).expect("valid pad");
+        (pad, specs)
     }
 
     #[test]
-    fn single_member_gives_its_own_pair() {
-        let cam = camera();
-        let specs = nested();
-        let rot = pose(35.0, -20.0);
-        let t = Vector3::new(0.1, 0.0, 1.0);
-        let obs = [observe(&specs[2], &rot, &t, &cam, None)];
-        let b = bundle_pose(&obs, &specs, &cam).expect("a pose");
-        assert_eq!(b.members, 1);
-        assert_eq!(b.candidates, obs[0].pose_candidates);
-        // Unknown ids only: no pose.
-        let stranger = observe(&spec(9, 0.1, (0.0, 0.0)), &rot, &t, &cam, None);
-        assert!(bundle_pose(&[stranger], &specs, &cam).is_none());
-        assert!(bundle_pose(&[], &specs, &cam).is_none());
+    fn multi_pad_pose_from_every_member_with_members_repicked() {
+        let camera = CameraModel::spark();
+        let (pad, specs) = multi_pad();
+        let mut det = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
+        let mut rng = StdRng::seed_from_u64(3);
+        let truth = marker_pose(Vector3::new(0.1, 0.05, 1.2), 35f64.to_radians(), 0.4, 1.1);
+        let f = render_view(&mut spark_renderer(2.0), &pad, &truth, &mut rng);
+        let mut out = Vec::new();
+        det.detect(&f, &mut out).expect("right size");
+        let mut stage = PadPoseStage::new(PoseConfig::default(), &specs, &camera);
+        let e = stage.update(Timestamp::ZERO, &out, None).expect("a pad");
+        assert_eq!(e.observation.members, 5);
+        let c = &e.observation.candidates[0];
+        assert!((c.translation_m - truth.translation.vector).norm() < MULTI_POSITION_TOL_M);
+        assert!(c.rotation.angle_to(&truth.rotation) < MULTI_ANGLE_TOL_RAD);
+        // W2: u, v are the image of the pad origin.
+        let origin_px = camera.project(&truth.translation.vector).expect("in front");
+        let (u, v) = camera.normalised_image_position(&origin_px);
+        let (du, dv) = (e.observation.u - u, e.observation.v - v);
+        assert!(du.abs().max(dv.abs()) < MULTI_CENTRE_TOL_NORM, "{du} {dv}");
+        // W1: the members the stage used each have the candidate closer to the pad normal first.
+        let pad_normal = c.rotation * Vector3::z();
+        assert_eq!(stage.members().len(), 5);
+        for m in stage.members() {
+            let [a, b] = m.candidates.map(|p| p.normal().angle(&pad_normal));
+            assert!(
+                a <= b,
+                "member {} kept the candidate farther from the pad",
+                m.id
+            );
+            assert_eq!([a, b], m.candidates.map(|p| p.score));
+        }
     }
 
     #[test]
-    fn offsets_place_the_pad_origin() {
-        let cam = camera();
-        let specs = [spec(0, 0.2, (-0.3, 0.0)), spec(1, 0.2, (0.3, 0.1))];
-        let rot = pose(40.0, 10.0);
-        let t = Vector3::new(0.0, 0.1, 2.0);
-        let obs: Vec<_> = specs
-            .iter()
-            .map(|s| observe(s, &rot, &t, &cam, None))
-            .collect();
-        let b = bundle_pose(&obs, &specs, &cam).expect("a pose");
-        assert_eq!(b.members, 2);
-        assert!((b.candidates[0].translation_m - t).norm() < EXACT_TOL);
-        // One member alone still reports the pad origin, not its own centre.
-        let one = bundle_pose(&obs[1..], &specs, &cam).expect("a pose");
-        assert!((one.candidates[0].translation_m - t).norm() < EXACT_TOL);
+    fn multi_repick_overrides_a_wrong_member_choice() {
+        // Over views where some member's own arclength choice is wrong, the re-pick must fix it
+        // in the members the pose stage keeps (the original lost it on a copy, W1).
+        let camera = CameraModel::spark();
+        let (pad, specs) = multi_pad();
+        let mut det = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
+        let mut bundle = PadBundle::new(&specs);
+        let views = random_views(30, 9, (1.0, 2.5), (15.0, 45.0));
+        let mut ren = spark_renderer(AMBIGUITY_NOISE);
+        let (mut fixed, mut members_checked) = (0, 0);
+        let mut out = Vec::new();
+        for v in &views {
+            let mut rng = StdRng::seed_from_u64(v.seed);
+            let f = render_view(&mut ren, &pad, &v.truth, &mut rng);
+            det.reset();
+            out.clear();
+            det.detect(&f, &mut out).expect("right size");
+            if bundle.fit(&out, &camera).is_none() {
+                continue;
+            }
+            let err = |c: &PoseCandidate| c.rotation.angle_to(&v.truth.rotation);
+            for m in bundle.members() {
+                let o = out
+                    .iter()
+                    .find(|o| o.id == m.id)
+                    .expect("a member is an observation");
+                members_checked += 1;
+                let own_wrong = err(&o.pose_candidates[0]) > err(&o.pose_candidates[1]);
+                let repicked_right = err(&m.candidates[0]) <= err(&m.candidates[1]);
+                if own_wrong && repicked_right {
+                    fixed += 1;
+                }
+            }
+        }
+        eprintln!("multi re-pick fixed {fixed} of {members_checked} member observations");
+        assert!(members_checked >= 100, "{members_checked}");
+        assert!(fixed > 0, "no member's own choice was corrected");
+    }
+
+    /// Views in the Multi ambiguity suite.
+    const MULTI_VIEWS: usize = 40;
+    /// Pinned wrong-pick rate of the pad pose over the Multi suite, as measured: 0
+    /// of 40 (the paper's flight discontinuity rate for Multi was 0.064).
+    const PINNED_WRONG_RATE_MULTI: f64 = 0.0;
+    /// Slack for comparing rates computed from integer counts.
+    const RATE_EPS: f64 = 1e-9;
+    /// A chosen orientation this far from the truth, with the other candidate closer, is a wrong
+    /// pick.
+    const WRONG_PICK_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
+    #[test]
+    fn ambiguity_rate_of_the_multi_bundle() {
+        let camera = CameraModel::spark();
+        let (pad, specs) = multi_pad();
+        let mut det = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
+        let mut bundle = PadBundle::new(&specs);
+        let views = random_views(MULTI_VIEWS, 43, (0.8, 2.5), (10.0, 60.0));
+        let mut ren = spark_renderer(AMBIGUITY_NOISE);
+        let (mut wrong, mut detected) = (0, 0);
+        let mut out = Vec::new();
+        for v in &views {
+            let f: Frame =
+                render_view(&mut ren, &pad, &v.truth, &mut StdRng::seed_from_u64(v.seed));
+            det.reset();
+            out.clear();
+            det.detect(&f, &mut out).expect("right size");
+            let Some(b) = bundle.fit(&out, &camera) else {
+                continue;
+            };
+            detected += 1;
+            let e = b.candidates.map(|c| c.rotation.angle_to(&v.truth.rotation));
+            if e[0] > WRONG_PICK_RAD && e[1] < e[0] {
+                wrong += 1;
+            }
+        }
+        eprintln!("ambiguity multi: ({wrong}, {detected}) of {MULTI_VIEWS}");
+        assert!(
+            detected as f64 >= MIN_DETECTED_FRACTION * MULTI_VIEWS as f64,
+            "{detected}"
+        );
+        let rate = wrong as f64 / detected as f64;
+        assert!(
+            rate <= PINNED_WRONG_RATE_MULTI + RATE_EPS,
+            "{wrong} wrong of {detected}"
+        );
     }
 }

@@ -1,16 +1,19 @@
 //! The pad pose stage: the detected markers of one frame -> one [`PadObservation`].
 //!
 //! It keeps only markers that belong to the pad, forms the pad's two candidates from every visible
-//! member ([`bundle::bundle_pose`]; one member: its own pair, moved to the pad origin), chooses between them
-//! ([`super::ambiguity`]) and expresses the result in the level frame ([`super::frames`]).
+//! member ([`PadBundle`]: the fit for the members' shape; one member: its own pair, moved to the
+//! pad origin), chooses between them ([`super::ambiguity`]) and expresses the result in the level
+//! frame ([`super::frames`]).
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 
 use super::ambiguity::{self, AmbiguityRule, ChoiceReason};
-use super::bundle;
+use super::bundle::PadBundle;
 use super::frames::{self, LevelPad};
 use crate::camera::CameraModel;
-use crate::fiducial::{MarkerObservation, MarkerSpec, PoseCandidate};
+use crate::fiducial::{MarkerObservation, MarkerSpec};
+use crate::geometry::bundle::BundleMember;
+use crate::geometry::PoseCandidate;
 use crate::types::{PadObservation, PadPoseCandidate, Timestamp};
 
 /// Configuration of the pose stage.
@@ -22,9 +25,6 @@ pub struct PoseConfig {
     pub ambiguity_ratio: f64,
     /// Use the camera attitude from telemetry when the vehicle reports it.
     pub use_camera_attitude: bool,
-    /// A detector that fits the whole pad itself (WhyCode Multi) reports it under this id, with
-    /// the pad origin as its centre; when present it is the pad observation.
-    pub pad_observation_id: Option<u32>,
 }
 
 impl Default for PoseConfig {
@@ -33,7 +33,6 @@ impl Default for PoseConfig {
             ambiguity: AmbiguityRule::Auto,
             ambiguity_ratio: 4.0,
             use_camera_attitude: true,
-            pad_observation_id: None,
         }
     }
 }
@@ -43,7 +42,7 @@ impl Default for PoseConfig {
 pub struct PadEstimate {
     /// What goes to the controller.
     pub observation: PadObservation,
-    /// Which candidate (in the detector's order) was chosen.
+    /// Which candidate (in the fit's order) was chosen.
     pub chosen_index: usize,
     /// What decided it.
     pub reason: ChoiceReason,
@@ -54,7 +53,7 @@ pub struct PadEstimate {
 /// Turns each frame's markers into a pad observation. One per run; keeps the previous choice.
 pub struct PadPoseStage {
     config: PoseConfig,
-    markers: Vec<MarkerSpec>,
+    bundle: PadBundle,
     camera: CameraModel,
     previous: Option<UnitQuaternion<f64>>,
 }
@@ -72,10 +71,15 @@ impl PadPoseStage {
     pub fn new(config: PoseConfig, markers: &[MarkerSpec], camera: &CameraModel) -> Self {
         PadPoseStage {
             config,
-            markers: markers.to_vec(),
+            bundle: PadBundle::new(markers),
             camera: camera.clone(),
             previous: None,
         }
+    }
+
+    /// This frame's pad members as the fit used them, each re-picked against the pad (W1).
+    pub fn members(&self) -> &[BundleMember] {
+        self.bundle.members()
     }
 
     /// Forgets the previous choice (after the pad was lost).
@@ -92,30 +96,8 @@ impl PadPoseStage {
         observations: &[MarkerObservation],
         level_from_cam: Option<&UnitQuaternion<f64>>,
     ) -> Option<PadEstimate> {
-        // The largest member in the image carries the most information; bundle fitting over all
-        // members replaces this once available.
-        // A detector that fits the whole pad itself (WhyCode Multi) has the last word; otherwise
-        // the pad comes from every visible member at once (one member: its own pair).
-        let whole_pad = self
-            .config
-            .pad_observation_id
-            .and_then(|id| observations.iter().find(|o| o.id == id));
-        let (candidates, members) = match whole_pad {
-            Some(pad) => {
-                let members = observations
-                    .iter()
-                    .filter(|o| self.markers.iter().any(|m| m.id == o.id))
-                    .count();
-                (
-                    pad.pose_candidates.map(|c| pad_candidate(&c)),
-                    members as u32,
-                )
-            }
-            None => {
-                let b = bundle::bundle_pose(observations, &self.markers, &self.camera)?;
-                (b.candidates.map(|c| pad_candidate(&c)), b.members)
-            }
-        };
+        let pad = self.bundle.fit(observations, &self.camera)?;
+        let candidates = pad.candidates.map(|c| pad_candidate(&c));
         let attitude = level_from_cam.filter(|_| self.config.use_camera_attitude);
         let (index, reason) = ambiguity::choose(
             &candidates,
@@ -148,7 +130,7 @@ impl PadPoseStage {
                 v,
                 yaw_rad: lp.yaw_rad,
                 candidates: [chosen, candidates[1 - index]],
-                members,
+                members: pad.members,
             },
             chosen_index: index,
             reason,

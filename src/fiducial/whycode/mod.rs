@@ -1,31 +1,23 @@
 //! WhyCode, WhyCode Ellipse and WhyCode Multi detectors, in pure Rust (fiducials.md §4–§7).
 //!
 //! Owns the per-frame loop over tracked markers (§4.4), the lazy-threshold segmentation, the two
-//! circle-pose candidates, the identity and in-plane angle from the necklace code, and the three
-//! choice rules. Refuses to write into the input frame (W8, W9): duplicates are suppressed with a
-//! claimed mask of its own, and no visualisation is drawn.
+//! circle-pose candidates, the identity and in-plane angle from the necklace code, and the two
+//! choice rules (Multi's members use Orig's). Refuses to write into the input frame (W8, W9):
+//! duplicates are suppressed with a claimed mask of its own, and no visualisation is drawn.
 //!
-//! The design decision a reader may question: WhyCode Multi reports the **pad** pose as one more
-//! [`MarkerObservation`], emitted last, with the reserved id [`BUNDLE_ID`] (0, which no WhyCode
-//! marker has: 0 is the necklace decoder's "unknown"). Its candidates are `cam_from_pad`
-//! (origin at the layout's centre, the pad frame's axes), its score and RMS are the bundle's
-//! reprojection error over every member's image points, `size_m` is the pad layout's overall
-//! width, `quality` is the number of members it used, and its image points are the images of the
-//! pad origin, of `(±w/2, 0)` and of `(0, +w/2)` on the pad (w = `size_m`), with the chosen
-//! candidate. This keeps the one `Detector` trait and gives the pose stage a pad pose with two
-//! candidates per frame without a downcast. The members' own observations come first, each with
-//! its candidate re-picked against the bundle (W1: the re-pick reaches the output).
+//! The design decision a reader may question: WhyCode Multi does not fit the pad. It reports only
+//! its members, each with its own arclength choice, exactly as WhyCode Orig would (it differs here
+//! only in needing at least three markers on the pad). The pose stage fits the pad from every
+//! member's image points with the circle fit of [`crate::geometry::bundle::circle`] and re-picks
+//! the members' candidates against it (W1), so circles and square tags share one bundle design
+//! and a detector never reports anything but a marker it saw.
 //!
 //! Member observations: `image_points` = [ellipse centre, major end 1, major end 2, minor end]
 //! in distorted pixels; `quality` = the ring/centre contrast `(white mean − black mean)/255`,
 //! in 0..1; candidate `score` = the variant's score (orig: circular variance of the ring-edge
-//! phases; Ellipse: missing radial edges × 6400 + radial edge-index variance; Multi members with a
-//! plane fit: angle between the candidate's normal and the pad normal, radians, otherwise the
-//! arclength variance).
+//! phases, also for Multi; Ellipse: missing radial edges × 6400 + radial edge-index variance).
 
 pub mod ambiguity;
-pub mod bundle;
-pub mod circle_pose;
 pub mod ellipse;
 pub mod necklace;
 pub mod orientation;
@@ -35,19 +27,20 @@ pub mod segment;
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 
 use self::ambiguity::{arclength_choice, radial_choice, radial_edges, Choice, RadialEdges};
-use self::bundle::{BundleMember, BundlePose, BundleSolver};
-use self::circle_pose::{circle_poses, CirclePose};
-use self::ellipse::{image_points, normalised_ellipse, predicted_points, rms_px};
+use self::ellipse::{image_points, normalised_ellipse};
 use self::necklace::Necklace;
 use self::orientation::marker_rotation;
 use self::ring::{decode, GreyView, RingSamples, SampleEllipse};
 use self::segment::{threshold_after_failure, Blob, SegmentParams, Segmenter};
-use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec, PoseCandidate};
+use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec};
 use crate::camera::CameraModel;
+use crate::geometry::bundle::circle::MIN_PLANE_MEMBERS;
+use crate::geometry::circle_pose::{circle_poses, predicted_points, rms_px, CirclePose};
+use crate::geometry::{MarkerShape, PoseCandidate};
 use crate::types::Frame;
 
-/// The id of WhyCode Multi's pad observation (see the module docs).
-pub const BUNDLE_ID: u32 = 0;
+/// The id the necklace decoder gives an unknown code, so never a marker's (§5.2).
+pub const UNKNOWN_ID: u32 = 0;
 /// Margin around an accepted marker's disc that later searches treat as white, pixels (§4.4).
 pub const CLAIM_MARGIN_PX: f64 = 2.0;
 /// Initial threshold of every tracked marker (§4.1), grey levels.
@@ -85,7 +78,6 @@ impl Default for WhycodeConfig {
 enum Rule {
     Arclength,
     Radial,
-    Bundle,
 }
 
 /// The state a tracked marker keeps between frames (one per marker of the pad).
@@ -109,7 +101,7 @@ impl Slot {
             y: 0.0,
             threshold: INITIAL_THRESHOLD,
             num_failed: 0,
-            id: 0,
+            id: UNKNOWN_ID,
             theta0_rad: 0.0,
             prev_normal: None,
         }
@@ -127,7 +119,6 @@ struct Member {
     scores: [f64; 2],
     chosen: usize,
     quality: f64,
-    slot: usize,
 }
 
 /// How one search of one slot ended.
@@ -154,10 +145,6 @@ pub struct WhycodeDetector {
     slots: Vec<Slot>,
     rings: [RingSamples; 2],
     members: Vec<Member>,
-    bundle_members: Vec<BundleMember>,
-    solver: BundleSolver,
-    pad_width_m: f64,
-    prev_bundle_normal: Option<Vector3<f64>>,
     tracked: Vec<bool>,
 }
 
@@ -193,9 +180,8 @@ impl WhycodeDetector {
         config: WhycodeConfig,
     ) -> Result<Self, DetectError> {
         let rule = match kind {
-            Kind::WhycodeOrig => Rule::Arclength,
+            Kind::WhycodeOrig | Kind::WhycodeMulti => Rule::Arclength,
             Kind::WhycodeEllipse => Rule::Radial,
-            Kind::WhycodeMulti => Rule::Bundle,
             other => {
                 return Err(config_error(other, "not a WhyCode variant".into()));
             }
@@ -215,18 +201,18 @@ impl WhycodeDetector {
         if markers.is_empty() {
             return Err(config_error(kind, "the pad has no markers".into()));
         }
-        if rule == Rule::Bundle && markers.len() < bundle::MIN_PLANE_MEMBERS {
+        if kind == Kind::WhycodeMulti && markers.len() < MIN_PLANE_MEMBERS {
             return Err(config_error(
                 kind,
                 format!(
                     "WhyCode Multi needs at least {} markers, the pad has {}",
-                    bundle::MIN_PLANE_MEMBERS,
+                    MIN_PLANE_MEMBERS,
                     markers.len()
                 ),
             ));
         }
         for (i, m) in markers.iter().enumerate() {
-            if m.id == BUNDLE_ID || m.id > necklace.count() {
+            if m.id == UNKNOWN_ID || m.id > necklace.count() {
                 return Err(config_error(
                     kind,
                     format!(
@@ -251,7 +237,6 @@ impl WhycodeDetector {
             }
         }
         let len = camera.width as usize * camera.height as usize;
-        let pad_width_m = pad_width(markers);
         Ok(WhycodeDetector {
             kind,
             rule,
@@ -267,11 +252,7 @@ impl WhycodeDetector {
                 RingSamples::new(config.id_samples),
             ],
             members: Vec::with_capacity(markers.len()),
-            bundle_members: Vec::with_capacity(markers.len()),
-            solver: BundleSolver::new(markers.len()),
             config,
-            pad_width_m,
-            prev_bundle_normal: None,
             tracked: vec![false; markers.len()],
         })
     }
@@ -282,7 +263,6 @@ impl WhycodeDetector {
         for s in &mut self.slots {
             *s = Slot::new();
         }
-        self.prev_bundle_normal = None;
     }
 
     fn clear_claims(&mut self) {
@@ -401,7 +381,7 @@ impl WhycodeDetector {
             }
         });
         let (choice, scores) = match self.rule {
-            Rule::Arclength | Rule::Bundle => (arclength_choice(variances), variances),
+            Rule::Arclength => (arclength_choice(variances), variances),
             Rule::Radial => {
                 let none = RadialEdges {
                     num_edges: 0,
@@ -431,9 +411,9 @@ impl WhycodeDetector {
             return None;
         }
         let code = decode(&self.rings[chosen], &self.necklace);
-        let (id, theta0) = if code.id != 0 {
+        let (id, theta0) = if code.id != UNKNOWN_ID {
             (code.id, code.theta0_rad)
-        } else if track && slot.id != 0 {
+        } else if track && slot.id != UNKNOWN_ID {
             // An undecodable ring while tracking inherits the previous id and angle (§4.4).
             (slot.id, slot.theta0_rad)
         } else {
@@ -474,40 +454,7 @@ impl WhycodeDetector {
             scores,
             chosen,
             quality,
-            slot: s,
         })
-    }
-
-    /// Multi: fits the pad, re-picks each member's candidate against it (W1), and returns the
-    /// pad pose.
-    fn solve_bundle(&mut self) -> Option<BundlePose> {
-        self.bundle_members.clear();
-        for m in &self.members {
-            self.bundle_members.push(BundleMember {
-                offset_m: m.spec.offset_m,
-                diameter_m: m.spec.size_m,
-                observed: m.points,
-                rotations: m.rotations,
-                centres_m: [m.poses[0].centre_m, m.poses[1].centre_m],
-                chosen: m.chosen,
-            });
-        }
-        let pose = self.solver.solve(&self.camera, &self.bundle_members)?;
-        if pose.from_plane {
-            let pad_normal = pose.candidates[0].rotation * Vector3::z();
-            for m in &mut self.members {
-                let angles = m
-                    .poses
-                    .map(|p| p.normal.dot(&pad_normal).clamp(-1.0, 1.0).acos());
-                m.scores = angles;
-                m.chosen = if angles[1] < angles[0] { 1 } else { 0 };
-                if let Some(slot) = self.slots.get_mut(m.slot) {
-                    slot.prev_normal = Some(m.poses[m.chosen].normal);
-                }
-            }
-        }
-        self.prev_bundle_normal = Some(pose.candidates[0].rotation * Vector3::z());
-        Some(pose)
     }
 
     fn observation(m: &Member) -> MarkerObservation {
@@ -519,46 +466,13 @@ impl WhycodeDetector {
         };
         MarkerObservation {
             id: m.spec.id,
+            shape: MarkerShape::Circle,
             image_points: m.points,
             size_m: m.spec.size_m,
             pose_candidates: [cand(m.chosen), cand(1 - m.chosen)],
             quality: m.quality,
         }
     }
-
-    fn bundle_observation(&self, pose: &BundlePose) -> Option<MarkerObservation> {
-        let c = &pose.candidates[0];
-        let half = self.pad_width_m / 2.0;
-        let project = |x: f64, y: f64| {
-            self.camera
-                .project(&(c.rotation * Vector3::new(x, y, 0.0) + c.translation_m))
-        };
-        Some(MarkerObservation {
-            id: BUNDLE_ID,
-            image_points: [
-                project(0.0, 0.0)?,
-                project(half, 0.0)?,
-                project(-half, 0.0)?,
-                project(0.0, half)?,
-            ],
-            size_m: self.pad_width_m,
-            pose_candidates: pose.candidates,
-            quality: pose.members_used as f64,
-        })
-    }
-}
-
-/// The pad layout's overall width: the largest extent of the members' discs, metres.
-fn pad_width(markers: &[MarkerSpec]) -> f64 {
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for m in markers {
-        let r = m.size_m / 2.0;
-        x0 = x0.min(m.offset_m.x - r);
-        x1 = x1.max(m.offset_m.x + r);
-        y0 = y0.min(m.offset_m.y - r);
-        y1 = y1.max(m.offset_m.y + r);
-    }
-    (x1 - x0).max(y1 - y0)
 }
 
 impl Detector for WhycodeDetector {
@@ -611,18 +525,8 @@ impl Detector for WhycodeDetector {
                 }
             }
         }
-        let bundle = if self.rule == Rule::Bundle && !self.members.is_empty() {
-            self.solve_bundle()
-        } else {
-            None
-        };
         for m in &self.members {
             out.push(Self::observation(m));
-        }
-        if let Some(pose) = bundle {
-            if let Some(obs) = self.bundle_observation(&pose) {
-                out.push(obs);
-            }
         }
         Ok(())
     }

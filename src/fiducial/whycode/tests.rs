@@ -1,43 +1,17 @@
 //! Detector tests on rendered frames (fiducials.md §13).
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
 use super::*;
 use crate::camera::CameraModel;
-use crate::fiducial::PoseCandidate;
 use crate::pad::whycode_art::{WhycodeArt, WhycodeBundleLayout};
-use crate::pad::{Pad, PadConfig, PadPlacement};
-use crate::sim::render::{RenderOptions, Renderer};
-use crate::types::{Frame, Timestamp};
-
-/// Samples per pixel along each axis in the test renders (anti-aliasing).
-const SUPERSAMPLE: u32 = 3;
-
-/// The simulator's renderer for the Spark camera with `noise_sd` grey levels of sensor noise.
-fn renderer(noise_sd: f32) -> Renderer {
-    let options = RenderOptions {
-        supersample: SUPERSAMPLE,
-        noise_sd,
-        ..RenderOptions::default()
-    };
-    Renderer::new(CameraModel::spark(), options, 17)
-}
-
-/// Renders `pad` lying on the ground as seen by a camera at `cam_from_pad`.
-fn view(
-    renderer: &mut Renderer,
-    pad: &Pad,
-    cam_from_pad: &Isometry3<f64>,
-    rng: &mut StdRng,
-) -> Frame {
-    let placement = PadPlacement::default();
-    let world_from_cam = placement.world_from_pad() * cam_from_pad.inverse();
-    let mut img = image::GrayImage::new(1, 1);
-    renderer.render(&world_from_cam, pad, &placement, rng, &mut img);
-    frame(img, 1)
-}
+use crate::pad::{Pad, PadConfig};
+use crate::test_support::views::{
+    frame_of, marker_pose, random_views, render_view, spark_renderer, SeededView,
+};
+use crate::types::Frame;
 
 /// The single-marker pad of `id` at the default width.
 fn single_pad(kind: Kind, id: u32) -> Pad {
@@ -50,24 +24,6 @@ fn single_pad(kind: Kind, id: u32) -> Pad {
 
 fn bundle_pad() -> Pad {
     Pad::new(Kind::WhycodeMulti, &PadConfig::default()).expect("valid pad")
-}
-
-fn frame(img: image::GrayImage, seq: u64) -> Frame {
-    Frame {
-        seq,
-        capture_time: Timestamp::ZERO,
-        image: img,
-    }
-}
-
-/// `cam_from_marker` of a marker at `t`, tilted by `tilt_rad` about an image-plane axis at
-/// `tilt_axis_rad`, and turned in its plane by `phi_rad` counter-clockwise on the page.
-fn pose(t: Vector3<f64>, tilt_rad: f64, tilt_axis_rad: f64, phi_rad: f64) -> Isometry3<f64> {
-    let axis =
-        nalgebra::Unit::new_normalize(Vector3::new(tilt_axis_rad.cos(), tilt_axis_rad.sin(), 0.0));
-    let r = UnitQuaternion::from_axis_angle(&axis, tilt_rad)
-        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -phi_rad);
-    Isometry3::from_parts(Translation3::from(t), r)
 }
 
 /// In-plane angle of `est` relative to `truth` about the true normal, radians.
@@ -118,7 +74,7 @@ fn render_round_trips_decode_id_yaw_and_pose() {
     let camera = CameraModel::spark();
     let d = pad_diameter_m();
     let mut rng = StdRng::seed_from_u64(7);
-    let mut ren = renderer(ROUND_TRIP_NOISE);
+    let mut ren = spark_renderer(ROUND_TRIP_NOISE);
     let ids = [1u32, 5, 17, 30];
     let distances: [f64; 5] = [0.5, 1.0, 2.0, 3.5, 5.0];
     let tilts_deg: [f64; 5] = [0.0, 15.0, 30.0, 45.0, 60.0];
@@ -135,14 +91,14 @@ fn render_round_trips_decode_id_yaw_and_pose() {
                 let axis = ((k * 53 + i * 29 + j * 97) % 180) as f64;
                 let off = 0.15 * dist * ((i + j) as f64 * 0.7).sin();
                 let t = Vector3::new(off, -0.5 * off, dist);
-                let truth = pose(
+                let truth = marker_pose(
                     t,
                     tilt_deg.to_radians(),
                     axis.to_radians(),
                     phi.to_radians(),
                 );
                 let minor_px = camera.fx * d / dist * tilt_deg.to_radians().cos();
-                let f = view(&mut ren, &pad, &truth, &mut rng);
+                let f = render_view(&mut ren, &pad, &truth, &mut rng);
                 let mut out = Vec::new();
                 det.reset();
                 det.detect(&f, &mut out).expect("right size");
@@ -207,9 +163,9 @@ fn upright_fronto_parallel_marker_gives_identity() {
     let camera = CameraModel::spark();
     let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
     let mut rng = StdRng::seed_from_u64(1);
-    let truth = pose(Vector3::new(0.0, 0.0, 1.0), 0.0, 0.0, 0.0);
-    let f = view(
-        &mut renderer(0.0),
+    let truth = marker_pose(Vector3::new(0.0, 0.0, 1.0), 0.0, 0.0, 0.0);
+    let f = render_view(
+        &mut spark_renderer(0.0),
         &single_pad(Kind::WhycodeOrig, 17),
         &truth,
         &mut rng,
@@ -237,33 +193,6 @@ fn upright_fronto_parallel_marker_gives_identity() {
     }
 }
 
-/// One seeded view of the ambiguity suite.
-struct View {
-    truth: Isometry3<f64>,
-    seed: u64,
-}
-
-fn random_views(n: usize, seed: u64, dist_range: (f64, f64), tilt_deg: (f64, f64)) -> Vec<View> {
-    let mut rng = StdRng::seed_from_u64(seed);
-    (0..n)
-        .map(|i| {
-            let dist = rng.random_range(dist_range.0..dist_range.1);
-            let tilt = rng.random_range(tilt_deg.0..tilt_deg.1).to_radians();
-            let axis = rng.random_range(0.0..std::f64::consts::PI);
-            let phi = rng.random_range(0.0..2.0 * std::f64::consts::PI);
-            let t = Vector3::new(
-                rng.random_range(-0.25..0.25) * dist,
-                rng.random_range(-0.18..0.18) * dist,
-                dist,
-            );
-            View {
-                truth: pose(t, tilt, axis, phi),
-                seed: seed * 1000 + i as u64,
-            }
-        })
-        .collect()
-}
-
 /// Grey noise of the ambiguity suite's frames, grey levels (a small camera's sensor noise).
 const AMBIGUITY_NOISE: f32 = 4.0;
 /// A chosen orientation this far from the truth, with the other candidate closer, is a wrong
@@ -273,7 +202,7 @@ const WRONG_PICK_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
 /// Wrong picks per variant over the seeded views: (wrong, detected).
 fn wrong_picks(
     kind: Kind,
-    views: &[View],
+    views: &[SeededView],
     frames: &[Frame],
     specs: &[MarkerSpec],
 ) -> (usize, usize) {
@@ -285,12 +214,7 @@ fn wrong_picks(
         det.reset();
         out.clear();
         det.detect(f, &mut out).expect("right size");
-        let obs = if kind == Kind::WhycodeMulti {
-            out.iter().find(|o| o.id == BUNDLE_ID)
-        } else {
-            out.first()
-        };
-        let Some(obs) = obs else { continue };
+        let Some(obs) = out.first() else { continue };
         detected += 1;
         let e = obs
             .pose_candidates
@@ -318,10 +242,13 @@ const MIN_DETECTED_FRACTION: f64 = 0.95;
 fn ambiguity_rates_of_the_single_marker_rules() {
     let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
     let views = random_views(SINGLE_VIEWS, 42, (1.0, 6.0), (10.0, 60.0));
-    let (mut ren, pad) = (renderer(AMBIGUITY_NOISE), single_pad(Kind::WhycodeOrig, 17));
+    let (mut ren, pad) = (
+        spark_renderer(AMBIGUITY_NOISE),
+        single_pad(Kind::WhycodeOrig, 17),
+    );
     let frames: Vec<Frame> = views
         .iter()
-        .map(|v| view(&mut ren, &pad, &v.truth, &mut StdRng::seed_from_u64(v.seed)))
+        .map(|v| render_view(&mut ren, &pad, &v.truth, &mut StdRng::seed_from_u64(v.seed)))
         .collect();
     let specs = [spec_for(&art)];
     let orig = wrong_picks(Kind::WhycodeOrig, &views, &frames, &specs);
@@ -343,120 +270,34 @@ fn ambiguity_rates_of_the_single_marker_rules() {
     }
 }
 
-/// The pad pose from five members at 1.2 m: a few millimetres and about a degree.
-const BUNDLE_POSITION_TOL_M: f64 = 0.01;
-const BUNDLE_ANGLE_TOL_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
-
 #[test]
-fn multi_reports_members_repicked_and_the_pad_pose() {
-    let camera = CameraModel::spark();
-    let layout = WhycodeBundleLayout::bundle_for_pad_width(0.36).expect("valid");
-    let specs = layout.markers();
-    let mut det = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
-    let mut rng = StdRng::seed_from_u64(3);
-    let truth = pose(Vector3::new(0.1, 0.05, 1.2), 35f64.to_radians(), 0.4, 1.1);
-    let f = view(&mut renderer(2.0), &bundle_pad(), &truth, &mut rng);
-    let mut out = Vec::new();
-    det.detect(&f, &mut out).expect("right size");
-    let mut ids: Vec<u32> = out.iter().map(|o| o.id).collect();
-    assert_eq!(ids.pop(), Some(BUNDLE_ID), "the pad observation comes last");
-    ids.sort_unstable();
-    assert_eq!(ids, [1, 2, 5, 6, 7]);
-    let pad = out.last().expect("pad observation");
-    assert_eq!(pad.quality, 5.0);
-    let c = &pad.pose_candidates[0];
-    assert!((c.translation_m - truth.translation.vector).norm() < BUNDLE_POSITION_TOL_M);
-    assert!(c.rotation.angle_to(&truth.rotation) < BUNDLE_ANGLE_TOL_RAD);
-    let origin_px = camera.project(&truth.translation.vector).expect("in front");
-    assert!((pad.image_points[0] - origin_px).norm() < 2.0);
-    // W1: every member's first candidate is the one whose normal is closer to the pad's.
-    let pad_normal = c.rotation * Vector3::z();
-    for m in &out[..5] {
-        let [a, b] = m
-            .pose_candidates
-            .map(|p| (p.rotation * Vector3::z()).dot(&pad_normal));
-        assert!(
-            a >= b,
-            "member {} kept the candidate farther from the pad normal",
-            m.id
-        );
-        assert!(m.pose_candidates[0].score <= m.pose_candidates[1].score);
-        let spec = specs.iter().find(|s| s.id == m.id).expect("pad member");
-        assert_eq!(m.size_m, spec.size_m);
-    }
-    // Tracking: the same frame again is found from the last positions.
-    out.clear();
-    det.detect(&f, &mut out).expect("right size");
-    assert_eq!(out.len(), 6);
-}
-
-#[test]
-fn multi_repick_overrides_a_wrong_member_choice() {
-    // Over views where some member's own arclength choice is wrong, the re-pick must fix it in
-    // the published member observation (the original lost it on a copy, W1).
+fn multi_reports_only_its_members() {
+    // The pad pose is the pose stage's (pose::bundle); the detector reports real markers only,
+    // each with its own arclength choice, as WhyCode Orig would.
     let camera = CameraModel::spark();
     let layout = WhycodeBundleLayout::bundle_for_pad_width(0.36).expect("valid");
     let specs = layout.markers();
     let mut multi = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
     let mut orig = WhycodeDetector::new(Kind::WhycodeOrig, &camera, &specs).expect("builds");
-    let views = random_views(30, 9, (1.0, 2.5), (15.0, 45.0));
-    let (mut ren, pad) = (renderer(AMBIGUITY_NOISE), bundle_pad());
-    let (mut fixed, mut members_checked) = (0, 0);
-    let (mut out_m, mut out_o) = (Vec::new(), Vec::new());
-    for v in &views {
-        let mut rng = StdRng::seed_from_u64(v.seed);
-        let f = view(&mut ren, &pad, &v.truth, &mut rng);
-        multi.reset();
-        orig.reset();
-        out_m.clear();
-        out_o.clear();
-        multi.detect(&f, &mut out_m).expect("right size");
-        orig.detect(&f, &mut out_o).expect("right size");
-        for m in out_m.iter().filter(|o| o.id != BUNDLE_ID) {
-            let Some(o) = out_o.iter().find(|o| o.id == m.id) else {
-                continue;
-            };
-            members_checked += 1;
-            let err = |c: &PoseCandidate| c.rotation.angle_to(&v.truth.rotation);
-            let own_wrong = err(&o.pose_candidates[0]) > err(&o.pose_candidates[1]);
-            let multi_right = err(&m.pose_candidates[0]) <= err(&m.pose_candidates[1]);
-            if own_wrong && multi_right {
-                fixed += 1;
-            }
-        }
+    let mut rng = StdRng::seed_from_u64(3);
+    let truth = marker_pose(Vector3::new(0.1, 0.05, 1.2), 35f64.to_radians(), 0.4, 1.1);
+    let f = render_view(&mut spark_renderer(2.0), &bundle_pad(), &truth, &mut rng);
+    let (mut out, mut out_orig) = (Vec::new(), Vec::new());
+    multi.detect(&f, &mut out).expect("right size");
+    orig.detect(&f, &mut out_orig).expect("right size");
+    let mut ids: Vec<u32> = out.iter().map(|o| o.id).collect();
+    ids.sort_unstable();
+    assert_eq!(ids, [1, 2, 5, 6, 7]);
+    assert_eq!(out, out_orig, "Multi's members are Orig's observations");
+    for m in &out {
+        assert_eq!(m.shape, MarkerShape::Circle);
+        let spec = specs.iter().find(|s| s.id == m.id).expect("pad member");
+        assert_eq!(m.size_m, spec.size_m);
     }
-    eprintln!("multi re-pick fixed {fixed} of {members_checked} member observations");
-    assert!(members_checked >= 100, "{members_checked}");
-    assert!(fixed > 0, "no member's own choice was corrected");
-}
-
-/// Views in the Multi ambiguity suite.
-const MULTI_VIEWS: usize = 40;
-/// Pinned wrong-pick rate of the pad pose over the Multi suite, as measured: 0 of 40 (the
-/// paper's flight discontinuity rate for Multi was 0.064).
-const PINNED_WRONG_RATE_MULTI: f64 = 0.0;
-
-#[test]
-fn ambiguity_rate_of_the_bundle() {
-    let layout = WhycodeBundleLayout::bundle_for_pad_width(0.36).expect("valid");
-    let specs = layout.markers();
-    let views = random_views(MULTI_VIEWS, 43, (0.8, 2.5), (10.0, 60.0));
-    let (mut ren, pad) = (renderer(AMBIGUITY_NOISE), bundle_pad());
-    let frames: Vec<Frame> = views
-        .iter()
-        .map(|v| view(&mut ren, &pad, &v.truth, &mut StdRng::seed_from_u64(v.seed)))
-        .collect();
-    let (wrong, det) = wrong_picks(Kind::WhycodeMulti, &views, &frames, &specs);
-    eprintln!("ambiguity multi: ({wrong}, {det}) of {MULTI_VIEWS}");
-    assert!(
-        det as f64 >= MIN_DETECTED_FRACTION * MULTI_VIEWS as f64,
-        "{det}"
-    );
-    let rate = wrong as f64 / det as f64;
-    assert!(
-        rate <= PINNED_WRONG_RATE_MULTI + RATE_EPS,
-        "{wrong} wrong of {det}"
-    );
+    // Tracking: the same frame again is found from the last positions.
+    out.clear();
+    multi.detect(&f, &mut out).expect("right size");
+    assert_eq!(out.len(), 5);
 }
 
 fn all_kinds() -> [Kind; 3] {
@@ -506,16 +347,16 @@ fn negative_cases_give_no_false_detection() {
         let ink = (80.0 - r + 0.5).clamp(0.0, 1.0);
         p.0[0] = (215.0 - ink * 200.0 + rng.random_range(-3.0..3.0)) as u8;
     }
-    let disc = frame(disc, 1);
-    for (name, f) in [("blank", frame(blank, 1)), ("black disc", disc)] {
+    let disc = frame_of(disc, 1);
+    for (name, f) in [("blank", frame_of(blank, 1)), ("black disc", disc)] {
         for (kind, out) in detect_all(&f, &art) {
             assert!(out.is_empty(), "{name}, {kind}: {out:?}");
         }
     }
     // A marker of another id (in neither pad): not reported.
-    let truth = pose(Vector3::new(0.1, 0.0, 1.5), 0.4, 0.2, 0.3);
-    let f = view(
-        &mut renderer(2.0),
+    let truth = marker_pose(Vector3::new(0.1, 0.0, 1.5), 0.4, 0.2, 0.3);
+    let f = render_view(
+        &mut spark_renderer(2.0),
         &single_pad(Kind::WhycodeOrig, 12),
         &truth,
         &mut rng,
@@ -530,9 +371,9 @@ fn occluded_and_border_cut_markers_do_not_panic_or_lie() {
     let camera = CameraModel::spark();
     let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
     let mut rng = StdRng::seed_from_u64(12);
-    let truth = pose(Vector3::new(0.0, 0.0, 1.2), 0.5, 1.0, 0.7);
-    let (mut ren, pad) = (renderer(2.0), single_pad(Kind::WhycodeOrig, 17));
-    let mut occluded = view(&mut ren, &pad, &truth, &mut rng);
+    let truth = marker_pose(Vector3::new(0.0, 0.0, 1.2), 0.5, 1.0, 0.7);
+    let (mut ren, pad) = (spark_renderer(2.0), single_pad(Kind::WhycodeOrig, 17));
+    let mut occluded = render_view(&mut ren, &pad, &truth, &mut rng);
     // A dark bar over a third of the marker.
     let c = camera.project(&truth.translation.vector).expect("in front");
     for y in 0..camera.height {
@@ -547,8 +388,8 @@ fn occluded_and_border_cut_markers_do_not_panic_or_lie() {
     for &(sx, sy) in &[(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 1.0)] {
         for &inset in &[0.0, 0.08] {
             let t = Vector3::new(sx * (half_w - inset), sy * (half_h - inset), 1.2);
-            let truth = pose(t, 0.4, 0.3, 0.2);
-            let f = view(&mut ren, &pad, &truth, &mut rng);
+            let truth = marker_pose(t, 0.4, 0.3, 0.2);
+            let f = render_view(&mut ren, &pad, &truth, &mut rng);
             cases.push(("border", f, truth));
         }
     }
@@ -582,7 +423,7 @@ fn wrong_frame_size_and_bad_pads_are_errors() {
     let camera = CameraModel::spark();
     let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
     let mut det = WhycodeDetector::new(Kind::WhycodeOrig, &camera, &[spec_for(&art)]).expect("ok");
-    let small = frame(image::GrayImage::new(640, 480), 9);
+    let small = frame_of(image::GrayImage::new(640, 480), 9);
     let mut out = Vec::new();
     let e = det.detect(&small, &mut out).expect_err("wrong size");
     assert!(
@@ -639,17 +480,17 @@ fn tracking_follows_a_moving_marker() {
     let mut det =
         WhycodeDetector::new(Kind::WhycodeEllipse, &camera, &[spec_for(&art)]).expect("ok");
     let mut rng = StdRng::seed_from_u64(5);
-    let (mut ren, pad) = (renderer(2.0), single_pad(Kind::WhycodeEllipse, 30));
+    let (mut ren, pad) = (spark_renderer(2.0), single_pad(Kind::WhycodeEllipse, 30));
     let mut out = Vec::new();
     for step in 0..8 {
         let s = step as f64;
-        let truth = pose(
+        let truth = marker_pose(
             Vector3::new(-0.2 + 0.05 * s, 0.1 - 0.02 * s, 1.5),
             0.5,
             0.8,
             0.1 * s,
         );
-        let f = view(&mut ren, &pad, &truth, &mut rng);
+        let f = render_view(&mut ren, &pad, &truth, &mut rng);
         out.clear();
         det.detect(&f, &mut out).expect("right size");
         assert_eq!(out.len(), 1, "step {step}");

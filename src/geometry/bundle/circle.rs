@@ -1,4 +1,5 @@
-//! WhyCode Multi: one pad pose from several coplanar markers (fiducials.md §6.3, "ours").
+//! The pad pose from circular members (WhyCode Multi): the plane through several coplanar
+//! circles (fiducials.md §6.3, "ours").
 //!
 //! Owns the plane fit through the member centres, the in-plane rotation by a 2-D Procrustes fit
 //! to the layout, the refinement on every member's image points, and the second candidate.
@@ -11,16 +12,17 @@
 //! candidate is the refinement started from the members' other normals, so that the pose stage
 //! always gets two pad poses.
 
-use nalgebra::{Matrix3, Matrix6, Point2, Rotation3, UnitQuaternion, Vector2, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector2, Vector3, Vector6};
 
-use super::ellipse::predicted_points;
+use super::{repick, to_pad_frame, BundleMember, BundlePose};
 use crate::camera::CameraModel;
-use crate::fiducial::PoseCandidate;
+use crate::geometry::circle_pose::predicted_points;
+use crate::geometry::PoseCandidate;
 
 /// Members are collinear when the middle singular value of their centred centres is at most this
 /// fraction of the largest (§6.3 "ours" step 1).
 pub const COLLINEAR_RATIO: f64 = 0.10;
-/// Fewest members for the plane fit; with fewer, the single-marker rule applies.
+/// Fewest members for the plane fit; with fewer, the largest member's own pair is used.
 pub const MIN_PLANE_MEMBERS: usize = 3;
 /// The members' decoded in-plane angles must agree with the layout fit within this, radians
 /// (20°, §6.3 "ours" step 2); otherwise the bundle is refused this frame.
@@ -33,91 +35,60 @@ const REFINE_STEP: f64 = 1e-6;
 /// Initial Levenberg–Marquardt damping, relative to the normal matrix's mean diagonal.
 const INITIAL_DAMPING: f64 = 1e-3;
 
-/// One detected member as the bundle needs it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BundleMember {
-    /// The member's centre on the pad (pad frame, x right, y down), metres.
-    pub offset_m: Vector2<f64>,
-    /// The member's outer diameter, metres.
-    pub diameter_m: f64,
-    /// The member's observed image points (centre, major ends, minor end), distorted pixels.
-    pub observed: [Point2<f64>; 4],
-    /// Both candidates' `cam_from_marker` rotations (each member is upright on the pad).
-    pub rotations: [UnitQuaternion<f64>; 2],
-    /// Both candidates' circle centres, optical frame, metres.
-    pub centres_m: [Vector3<f64>; 2],
-    /// Index of the member's own choice (0 or 1).
-    pub chosen: usize,
+/// The centre of a member's current choice, optical frame, metres.
+fn chosen_centre(m: &BundleMember) -> Vector3<f64> {
+    m.candidates[0].translation_m
 }
 
-impl BundleMember {
-    fn normal(&self, i: usize) -> Vector3<f64> {
-        self.rotations[i] * Vector3::z()
-    }
-}
-
-/// The pad pose found from the members.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BundlePose {
-    /// `cam_from_pad` candidates, the chosen first; score = reprojection RMS over every member's
-    /// image points, pixels.
-    pub candidates: [PoseCandidate; 2],
-    /// How many members the pose used.
-    pub members_used: usize,
-    /// True when the plane fit was used (≥ 3 non-collinear members); false for the single-member
-    /// fallback.
-    pub from_plane: bool,
-}
-
-/// Scratch for the bundle fit, sized for the pad's member count.
+/// Scratch for the circle fit, sized for the pad's member count.
 #[derive(Debug, Clone)]
-pub struct BundleSolver {
+pub struct CircleSolver {
     residual: Vec<f64>,
     perturbed: Vec<f64>,
     jacobian: Vec<[f64; 6]>,
 }
 
-impl BundleSolver {
+impl CircleSolver {
     /// Buffers for up to `max_members` members.
     pub fn new(max_members: usize) -> Self {
         let n = 8 * max_members.max(1);
-        BundleSolver {
+        CircleSolver {
             residual: vec![0.0; n],
             perturbed: vec![0.0; n],
             jacobian: vec![[0.0; 6]; n],
         }
     }
 
-    /// Fits the pad pose to `members` (§6.3 "ours"). With fewer than [`MIN_PLANE_MEMBERS`] or
-    /// collinear members, the largest member's (longest image major axis) own two candidates are
-    /// moved to the pad origin. `None` when nothing can be fitted or the angle check fails.
-    pub fn solve(&mut self, camera: &CameraModel, members: &[BundleMember]) -> Option<BundlePose> {
-        let axis = |m: &BundleMember| (m.observed[1] - m.observed[2]).norm();
-        let first = members.iter().max_by(|a, b| axis(a).total_cmp(&axis(b)))?;
+    /// Fits the pad pose to `members` (§6.3 "ours"; no more than the solver was sized for). With
+    /// fewer than [`MIN_PLANE_MEMBERS`] or collinear members, the largest member's (longest image
+    /// major axis) own two candidates are moved to the pad origin. `None` when nothing can be
+    /// fitted or the angle check fails.
+    ///
+    /// With a plane, each member is re-picked against the plane normal before the layout fit and
+    /// the angle check, so that both use every member's candidate in the pad's plane: a member's
+    /// wrong candidate lies in another plane, and its in-plane axis seen from the pad's plane is
+    /// off by tens of degrees, which would refuse a good bundle.
+    pub fn fit(
+        &mut self,
+        camera: &CameraModel,
+        members: &mut [BundleMember],
+    ) -> Option<BundlePose> {
         let plane = if members.len() >= MIN_PLANE_MEMBERS {
             plane_normal(members)
         } else {
             None
         };
         let Some(normal_a) = plane else {
-            return self.single_member(camera, first, members);
+            return self.single_member(camera, members);
         };
-        let (r_a, t_a) = layout_fit(members, &normal_a, |m| m.centres_m[m.chosen])?;
+        repick(members, &normal_a);
+        let members = &*members;
+        let (r_a, t_a) = layout_fit(members, &normal_a, chosen_centre)?;
         if !angles_agree(members, &r_a) {
             return None;
         }
-        // The second start: each member's candidate farther from the plane normal.
-        let mut n_b = Vector3::zeros();
-        for m in members {
-            let (n0, n1) = (m.normal(0), m.normal(1));
-            n_b += if n0.dot(&normal_a) < n1.dot(&normal_a) {
-                n0
-            } else {
-                n1
-            };
-        }
-        let n_b = n_b.try_normalize(1e-12).unwrap_or(normal_a);
-        let (r_b, t_b) = layout_fit(members, &n_b, |m| m.centres_m[m.chosen]).unwrap_or((r_a, t_a));
+        let n_b = other_normal(members, &normal_a);
+        let (r_b, t_b) = layout_fit(members, &n_b, chosen_centre).unwrap_or((r_a, t_a));
         let a = self.refine(camera, members, r_a, t_a);
         let b = self.refine(camera, members, r_b, t_b);
         let (a, b) = match (a, b) {
@@ -139,35 +110,31 @@ impl BundleSolver {
         };
         Some(BundlePose {
             candidates,
-            members_used: members.len(),
-            from_plane: true,
+            members: members.len() as u32,
+            joint: true,
         })
     }
 
-    /// The fallback: the first member's own candidates moved to the pad origin.
+    /// The fallback: the largest member's own candidates moved to the pad origin, their errors
+    /// over every member.
     fn single_member(
         &mut self,
         camera: &CameraModel,
-        member: &BundleMember,
         members: &[BundleMember],
     ) -> Option<BundlePose> {
-        let mut out = [None, None];
-        for (slot, i) in [member.chosen, 1 - member.chosen].into_iter().enumerate() {
-            let r = member.rotations[i];
-            let offset = Vector3::new(member.offset_m.x, member.offset_m.y, 0.0);
-            let t = member.centres_m[i] - r * offset;
-            let rms = self.rms(camera, members, &r, &t)?;
-            out[slot] = Some(PoseCandidate {
-                rotation: r,
-                translation_m: t,
-                reprojection_rms_px: rms,
-                score: rms,
-            });
+        let axis = |m: &BundleMember| (m.image_points[1] - m.image_points[2]).norm();
+        let member = members.iter().max_by(|a, b| axis(a).total_cmp(&axis(b)))?;
+        let mut out = member
+            .candidates
+            .map(|c| to_pad_frame(&c, &member.offset_m));
+        for c in &mut out {
+            let rms = self.rms(camera, members, &c.rotation, &c.translation_m)?;
+            (c.reprojection_rms_px, c.score) = (rms, rms);
         }
         Some(BundlePose {
-            candidates: [out[0]?, out[1]?],
-            members_used: members.len(),
-            from_plane: false,
+            candidates: out,
+            members: members.len() as u32,
+            joint: false,
         })
     }
 
@@ -182,10 +149,10 @@ impl BundleSolver {
         let normal = r * Vector3::z();
         for (j, m) in members.iter().enumerate() {
             let centre = r * Vector3::new(m.offset_m.x, m.offset_m.y, 0.0) + t;
-            let pred = predicted_points(camera, &normal, &centre, m.diameter_m, &m.observed)?;
+            let pred = predicted_points(camera, &normal, &centre, m.size_m, &m.image_points)?;
             for k in 0..4 {
-                out[8 * j + 2 * k] = pred[k].x - m.observed[k].x;
-                out[8 * j + 2 * k + 1] = pred[k].y - m.observed[k].y;
+                out[8 * j + 2 * k] = pred[k].x - m.image_points[k].x;
+                out[8 * j + 2 * k + 1] = pred[k].y - m.image_points[k].y;
             }
         }
         Some(())
@@ -303,14 +270,10 @@ fn perturb(
 /// when they are collinear (§6.3 step 3 and "ours" step 1).
 pub fn plane_normal(members: &[BundleMember]) -> Option<Vector3<f64>> {
     let k = members.len() as f64;
-    let c = members
-        .iter()
-        .map(|m| m.centres_m[m.chosen])
-        .sum::<Vector3<f64>>()
-        / k;
+    let c = members.iter().map(chosen_centre).sum::<Vector3<f64>>() / k;
     let mut scatter = Matrix3::zeros();
     for m in members {
-        let d = m.centres_m[m.chosen] - c;
+        let d = chosen_centre(m) - c;
         scatter += d * d.transpose();
     }
     let eig = scatter.symmetric_eigen();
@@ -364,13 +327,27 @@ pub fn layout_fit(
     Some((r, t))
 }
 
+/// The second start: the mean of each member's candidate normal farther from `normal_a`.
+fn other_normal(members: &[BundleMember], normal_a: &Vector3<f64>) -> Vector3<f64> {
+    let mut n_b = Vector3::zeros();
+    for m in members {
+        let (n0, n1) = (m.candidates[0].normal(), m.candidates[1].normal());
+        n_b += if n0.dot(normal_a) < n1.dot(normal_a) {
+            n0
+        } else {
+            n1
+        };
+    }
+    n_b.try_normalize(1e-12).unwrap_or(*normal_a)
+}
+
 /// True when the circular mean of the members' decoded in-plane angles, relative to `r`,
 /// is within [`MAX_ANGLE_DISAGREEMENT_RAD`] (W3: a circular mean, not an arithmetic one).
 fn angles_agree(members: &[BundleMember], r: &UnitQuaternion<f64>) -> bool {
     let (x_pad, y_pad) = (r * Vector3::x(), r * Vector3::y());
     let (mut sc, mut ss) = (0.0, 0.0);
     for m in members {
-        let x_m = m.rotations[m.chosen] * Vector3::x();
+        let x_m = m.candidates[0].rotation * Vector3::x();
         let ang = x_m.dot(&y_pad).atan2(x_m.dot(&x_pad));
         sc += ang.cos();
         ss += ang.sin();
@@ -381,12 +358,14 @@ fn angles_agree(members: &[BundleMember], r: &UnitQuaternion<f64>) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fiducial::whycode::circle_pose::{circle_poses, ellipse_of_circle};
+    use crate::geometry::circle_pose::{circle_poses, ellipse_of_circle};
 
     /// Noise-free members: the fit must recover the pose to well below a millimetre / 0.1°.
     const POSE_TOL_M: f64 = 1e-4;
     const ANGLE_TOL_RAD: f64 = 1e-3;
 
+    /// A member at `offset` on a pad at (`r`, `t`), with its two candidates in the wrong order,
+    /// as a bad single-marker rule might leave them.
     fn member_at(
         camera: &CameraModel,
         r: &UnitQuaternion<f64>,
@@ -401,34 +380,36 @@ mod tests {
         let to_px = |p: Vector2<f64>| camera.project(&Vector3::new(p.x, p.y, 1.0)).expect("front");
         let c = e.centre.coords;
         let minor = Vector2::new(e.major_dir.y, -e.major_dir.x);
-        let observed = [
+        let image_points = [
             to_px(c),
             to_px(c + e.a * e.major_dir),
             to_px(c - e.a * e.major_dir),
             to_px(c + e.b * minor),
         ];
         // Each candidate keeps the true in-plane direction projected into its own plane.
-        let rotations = cands.map(|cp| {
+        let mut candidates = cands.map(|cp| {
             let x = r * Vector3::x();
             let x = (x - cp.normal * x.dot(&cp.normal)).normalize();
             let y = cp.normal.cross(&x);
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
-                Matrix3::from_columns(&[x, y, cp.normal]),
-            ))
+            PoseCandidate {
+                rotation: UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                    Matrix3::from_columns(&[x, y, cp.normal]),
+                )),
+                translation_m: cp.centre_m,
+                reprojection_rms_px: 0.0,
+                score: 0.0,
+            }
         });
-        // Deliberately choose the wrong candidate, as a bad single-marker rule might.
-        let chosen = if (cands[0].normal - normal).norm() < (cands[1].normal - normal).norm() {
-            1
-        } else {
-            0
-        };
+        if candidates[0].normal().angle(&normal) < candidates[1].normal().angle(&normal) {
+            candidates.swap(0, 1);
+        }
         BundleMember {
+            id: 1,
             offset_m: offset,
-            diameter_m: d,
-            observed,
-            rotations,
-            centres_m: cands.map(|c| c.centre_m),
-            chosen,
+            size_m: d,
+            image_points,
+            candidates,
+            quality: 1.0,
         }
     }
 
@@ -444,13 +425,14 @@ mod tests {
             Vector2::new(0.11, 0.12),
             Vector2::new(-0.12, 0.11),
         ];
-        let members: Vec<_> = offsets
+        let mut members: Vec<_> = offsets
             .iter()
             .map(|&o| member_at(&camera, &r, &t, o, 0.1))
             .collect();
-        let mut solver = BundleSolver::new(5);
-        let pose = solver.solve(&camera, &members).expect("fits");
-        assert!(pose.from_plane);
+        let mut solver = CircleSolver::new(5);
+        let pose = solver.fit(&camera, &mut members).expect("fits");
+        assert!(pose.joint);
+        assert_eq!(pose.members, 5);
         let best = &pose.candidates[0];
         assert!(
             (best.translation_m - t).norm() < POSE_TOL_M,
@@ -470,14 +452,36 @@ mod tests {
         let camera = CameraModel::spark();
         let r = UnitQuaternion::from_euler_angles(0.5, 0.0, 0.0);
         let t = Vector3::new(0.0, 0.0, 2.0);
-        let members: Vec<_> = [-0.1, 0.0, 0.1]
+        let mut members: Vec<_> = [-0.1, 0.0, 0.1]
             .iter()
             .map(|&x| member_at(&camera, &r, &t, Vector2::new(x, 0.0), 0.08))
             .collect();
         assert!(plane_normal(&members).is_none());
-        let pose = BundleSolver::new(3)
-            .solve(&camera, &members)
+        let pose = CircleSolver::new(3)
+            .fit(&camera, &mut members)
             .expect("fallback");
-        assert!(!pose.from_plane);
+        assert!(!pose.joint);
+    }
+
+    #[test]
+    fn solve_repicks_every_member_in_place() {
+        // W1: the corrected choices reach the caller's members.
+        let camera = CameraModel::spark();
+        let r = UnitQuaternion::from_euler_angles(0.5, 0.3, -0.4);
+        let t = Vector3::new(-0.1, 0.05, 1.8);
+        let mut members: Vec<_> = [(0.0, 0.0), (0.11, -0.1), (-0.12, -0.11), (0.11, 0.12)]
+            .iter()
+            .map(|&(x, y)| member_at(&camera, &r, &t, Vector2::new(x, y), 0.1))
+            .collect();
+        let pose = super::super::BundleSolver::new(4)
+            .solve(crate::geometry::MarkerShape::Circle, &camera, &mut members)
+            .expect("fits");
+        let truth = r * Vector3::z();
+        for m in &members {
+            let [a, b] = m.candidates.map(|c| c.normal().angle(&truth));
+            assert!(a < b, "member at {} kept the wrong candidate", m.offset_m);
+            assert!(m.candidates[0].score <= m.candidates[1].score);
+        }
+        assert!(pose.candidates[0].normal().angle(&truth) < ANGLE_TOL_RAD);
     }
 }

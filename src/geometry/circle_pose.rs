@@ -1,12 +1,19 @@
 //! A circle's two poses from its image ellipse (fiducials.md §1.1), and the inverse: the image
-//! ellipse of a circle at a known pose (for reprojection errors and tests).
+//! ellipse of a circle at a known pose, and the four image points it predicts (for reprojection
+//! errors, the pad's circle fit and tests).
 //!
-//! Owns only the geometry in undistorted normalised coordinates; pixels and distortion belong to
-//! the caller. The design decision a reader may question: we enumerate the sign pairs rather than
-//! all eight triples, which gives exactly two candidates by construction even when the view is
+//! Owns the geometry in undistorted normalised coordinates, plus one way back to pixels through
+//! the camera ([`predicted_points`]); finding ellipses in pixels belongs to the detector. The
+//! design decision a reader may question: we enumerate the sign pairs rather than all eight
+//! triples, which gives exactly two candidates by construction even when the view is
 //! fronto-parallel (the two then coincide) instead of depending on a strict `n_z > 0` test.
+//! A second one: a candidate's reprojection error is measured on the four points a WhyCode
+//! observation carries, predicted through the candidate's exact image conic and then distorted,
+//! so both candidates of one circle get (nearly) the same error, which is the ambiguity's nature.
 
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
+
+use crate::camera::CameraModel;
 
 /// An ellipse in undistorted normalised image coordinates.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -154,6 +161,44 @@ pub fn ellipse_from_conic(q: &Matrix3<f64>) -> Option<NormEllipse> {
         a: 1.0 / l_small.sqrt(),
         b: 1.0 / l_large.sqrt(),
     })
+}
+
+/// The four image points predicted for a circle of `diameter_m` at (`normal`, `centre_m`),
+/// distorted pixels; `None` when it does not image.
+///
+/// The predicted centre is the candidate ellipse's centre; each axis end is the point of the
+/// candidate ellipse in the direction (from its centre) of the observed end, so a near-circle's
+/// arbitrary axis direction does not count as error.
+pub fn predicted_points(
+    camera: &CameraModel,
+    normal: &Vector3<f64>,
+    centre_m: &Vector3<f64>,
+    diameter_m: f64,
+    observed: &[Point2<f64>; 4],
+) -> Option<[Point2<f64>; 4]> {
+    let e = ellipse_of_circle(normal, centre_m, diameter_m)?;
+    let to_px = |p: Vector2<f64>| camera.project(&Vector3::new(p.x, p.y, 1.0));
+    let c = e.centre.coords;
+    let observed_centre = camera.normalise(&observed[0]).coords;
+    let minor = Vector2::new(e.major_dir.y, -e.major_dir.x);
+    let mut pts = [to_px(c)?; 4];
+    for k in 1..4 {
+        let d = (camera.normalise(&observed[k]).coords - observed_centre).try_normalize(1e-15)?;
+        let (da, db) = (d.dot(&e.major_dir) / e.a, d.dot(&minor) / e.b);
+        let r = 1.0 / (da * da + db * db).sqrt();
+        pts[k] = to_px(c + r * d)?;
+    }
+    Some(pts)
+}
+
+/// RMS over the points of the residual vector, `sqrt(Σ‖Δ‖² / (2·n))`, pixels (§1.2 step 8).
+pub fn rms_px(a: &[Point2<f64>], b: &[Point2<f64>]) -> f64 {
+    let n = a.len().min(b.len());
+    if n == 0 {
+        return 0.0;
+    }
+    let sum: f64 = a.iter().zip(b).map(|(p, q)| (p - q).norm_squared()).sum();
+    (sum / (2.0 * n as f64)).sqrt()
 }
 
 #[cfg(test)]
