@@ -9,8 +9,8 @@
 //!                                               runner.rs: the one loop ◀──▶ Vehicle (vehicle/, sim/)
 //! ```
 //! `geometry/` is the pose mathematics of planar markers that detectors and the pose stage
-//! share: IPPE, the circle pose, [`geometry::PoseCandidate`] and the pad bundle fits (square tags
-//! and circles).
+//! share: IPPE, the circle pose, [`geometry::PoseCandidate`], the pad bundle fits (square tags
+//! and circles) and the one definition of a wrong candidate (method.md §5).
 //!
 //! Dependencies point down the pipeline only: `control` never imports `vehicle`, `fiducial`
 //! never imports `sim`, and `pose` may import `fiducial` but `fiducial` never imports `pose`

@@ -262,12 +262,11 @@ impl Loop {
                     .map(|n| angle_between(&n, &e.normal_cam) > ORIENTATION_ERROR_RAD);
                 self.last_normal = Some(e.normal_cam);
                 rec.candidate_wrong = frame_truth.map(|t| {
-                    let true_normal = t.cam_from_pad * Vector3::z();
-                    let chosen =
-                        angle_between(&(o.candidates[0].rotation * Vector3::z()), &true_normal);
-                    let other =
-                        angle_between(&(o.candidates[1].rotation * Vector3::z()), &true_normal);
-                    chosen > ORIENTATION_ERROR_RAD && other < chosen
+                    crate::geometry::candidate_is_wrong(
+                        &(o.candidates[0].rotation * Vector3::z()),
+                        &(o.candidates[1].rotation * Vector3::z()),
+                        &(t.cam_from_pad * Vector3::z()),
+                    )
                 });
             }
             progress(&rec);

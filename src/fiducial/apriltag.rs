@@ -433,6 +433,7 @@ mod tests {
     use super::*;
     use crate::fiducial::tag_family::{Cell, TagFamily};
     use crate::geometry::bundle::BundleSolver;
+    use crate::geometry::candidate_is_wrong;
     use crate::geometry::ippe::square_object_points;
     use crate::types::Timestamp;
     use image::{GrayImage, Luma};
@@ -789,6 +790,10 @@ mod tests {
                     "dist {dist} tilt {tilt}: {errs:?}"
                 );
                 if tilt >= CHOICE_RELIABLE_TILT_DEG {
+                    let [chosen, other] = obs.pose_candidates.map(|c| c.normal());
+                    let wrong = candidate_is_wrong(&chosen, &other, &(rot * Vector3::z()));
+                    assert!(!wrong, "dist {dist} tilt {tilt}: {errs:?}");
+                    // Not only not wrong: the chosen one is the truth.
                     assert_eq!(nearest, 0, "dist {dist} tilt {tilt}: {errs:?}");
                 }
                 let z = obs.pose_candidates[nearest].translation_m.z;

@@ -1,6 +1,7 @@
 //! The pose mathematics of planar markers (fiducials.md §1), one layer below both `fiducial` and
 //! `pose`: a circle's two poses from its image ellipse, IPPE's two poses of a square, the
-//! [`PoseCandidate`] they produce, and the bundle fits of a pad made of several markers.
+//! [`PoseCandidate`] they produce, the bundle fits of a pad made of several markers, and the one
+//! definition of a wrong candidate (method.md §5).
 //!
 //! It owns maths on poses in the optical frame and on image points; it refuses to find markers in
 //! pixels or decode them (`fiducial`), to choose between a pad's two candidates and to express
@@ -14,6 +15,8 @@
 pub mod bundle;
 pub mod circle_pose;
 pub mod ippe;
+
+use std::f64::consts::PI;
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -48,4 +51,56 @@ pub enum MarkerShape {
     Square,
     /// A circle: the ellipse centre, both ends of its major axis, one end of its minor axis.
     Circle,
+}
+
+/// A chosen orientation further than this from the truth is wrong when the other candidate is
+/// closer (method.md §5: 20 deg).
+pub const WRONG_CANDIDATE_RAD: f64 = 20.0 * PI / 180.0;
+
+/// Method.md §5's wrong candidate: the chosen pad normal is further than
+/// [`WRONG_CANDIDATE_RAD`] from the true normal while the other candidate's normal is closer.
+///
+/// The three normals are in one frame; they need not be unit length.
+pub fn candidate_is_wrong(
+    chosen_normal: &Vector3<f64>,
+    other_normal: &Vector3<f64>,
+    true_normal: &Vector3<f64>,
+) -> bool {
+    let chosen = chosen_normal.angle(true_normal);
+    chosen > WRONG_CANDIDATE_RAD && other_normal.angle(true_normal) < chosen
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tilted(deg: f64) -> Vector3<f64> {
+        let a = deg.to_radians();
+        Vector3::new(a.sin(), 0.0, a.cos())
+    }
+
+    #[test]
+    fn wrong_needs_both_a_large_error_and_a_closer_other() {
+        let truth = Vector3::z();
+        // (chosen tilt, other tilt, wrong?)
+        for (chosen, other, wrong) in [
+            (25.0, 5.0, true),
+            (25.0, -30.0, false),
+            (15.0, 0.0, false),
+            (20.5, 20.0, true),
+            (60.0, 60.0, false),
+        ] {
+            assert_eq!(
+                candidate_is_wrong(&tilted(chosen), &tilted(other), &truth),
+                wrong,
+                "chosen {chosen} other {other}"
+            );
+        }
+        // Lengths do not matter.
+        assert!(candidate_is_wrong(
+            &(3.0 * tilted(40.0)),
+            &(0.5 * tilted(1.0)),
+            &(2.0 * truth)
+        ));
+    }
 }

@@ -76,7 +76,7 @@ mod tests {
     use crate::fiducial::whycode::WhycodeDetector;
     use crate::fiducial::{Detector, Kind};
     use crate::geometry::ippe::{ippe_square, square_object_points};
-    use crate::geometry::{MarkerShape, PoseCandidate};
+    use crate::geometry::{candidate_is_wrong, MarkerShape, PoseCandidate};
     use crate::pad::whycode_art::WhycodeBundleLayout;
     use crate::pad::{Pad, PadConfig};
     use crate::pose::level_pad::{PadPoseStage, PoseConfig};
@@ -208,15 +208,16 @@ mod tests {
 
     #[test]
     fn multi_repick_overrides_a_wrong_member_choice() {
-        // Over views where some member's own arclength choice is wrong, the re-pick must fix it
-        // in the members the pose stage keeps (the original lost it on a copy, W1).
+        // Over views where some member's own arclength choice is wrong (method.md §5), the
+        // re-pick must fix it in the members the pose stage keeps (the original lost it on a
+        // copy, W1).
         let camera = CameraModel::spark();
         let (pad, specs) = multi_pad();
         let mut det = WhycodeDetector::new(Kind::WhycodeMulti, &camera, &specs).expect("builds");
         let mut bundle = PadBundle::new(&specs);
         let views = random_views(30, 9, (1.0, 2.5), (15.0, 45.0));
         let mut ren = spark_renderer(AMBIGUITY_NOISE);
-        let (mut fixed, mut members_checked) = (0, 0);
+        let (mut fixed, mut own_wrong, mut members_checked) = (0, 0, 0);
         let mut out = Vec::new();
         for v in &views {
             let mut rng = StdRng::seed_from_u64(v.seed);
@@ -227,35 +228,37 @@ mod tests {
             if bundle.fit(&out, &camera).is_none() {
                 continue;
             }
-            let err = |c: &PoseCandidate| c.rotation.angle_to(&v.truth.rotation);
+            let truth = v.truth.rotation * Vector3::z();
+            let wrong =
+                |c: &[PoseCandidate; 2]| candidate_is_wrong(&c[0].normal(), &c[1].normal(), &truth);
             for m in bundle.members() {
                 let o = out
                     .iter()
                     .find(|o| o.id == m.id)
                     .expect("a member is an observation");
                 members_checked += 1;
-                let own_wrong = err(&o.pose_candidates[0]) > err(&o.pose_candidates[1]);
-                let repicked_right = err(&m.candidates[0]) <= err(&m.candidates[1]);
-                if own_wrong && repicked_right {
-                    fixed += 1;
+                if wrong(&o.pose_candidates) {
+                    own_wrong += 1;
+                    if !wrong(&m.candidates) {
+                        fixed += 1;
+                    }
                 }
             }
         }
-        eprintln!("multi re-pick fixed {fixed} of {members_checked} member observations");
+        eprintln!(
+            "re-pick fixed {fixed} of {own_wrong} wrong choices in {members_checked} members"
+        );
         assert!(members_checked >= 100, "{members_checked}");
         assert!(fixed > 0, "no member's own choice was corrected");
     }
 
     /// Views in the Multi ambiguity suite.
     const MULTI_VIEWS: usize = 40;
-    /// Pinned wrong-pick rate of the pad pose over the Multi suite, as measured: 0
+    /// Pinned wrong-pick rate (method.md §5) of the pad pose over the Multi suite, as measured: 0
     /// of 40 (the paper's flight discontinuity rate for Multi was 0.064).
     const PINNED_WRONG_RATE_MULTI: f64 = 0.0;
     /// Slack for comparing rates computed from integer counts.
     const RATE_EPS: f64 = 1e-9;
-    /// A chosen orientation this far from the truth, with the other candidate closer, is a wrong
-    /// pick.
-    const WRONG_PICK_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
 
     #[test]
     fn ambiguity_rate_of_the_multi_bundle() {
@@ -277,8 +280,8 @@ mod tests {
                 continue;
             };
             detected += 1;
-            let e = b.candidates.map(|c| c.rotation.angle_to(&v.truth.rotation));
-            if e[0] > WRONG_PICK_RAD && e[1] < e[0] {
+            let [chosen, other] = b.candidates.map(|c| c.normal());
+            if candidate_is_wrong(&chosen, &other, &(v.truth.rotation * Vector3::z())) {
                 wrong += 1;
             }
         }

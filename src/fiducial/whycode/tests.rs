@@ -6,6 +6,7 @@ use rand::{Rng, SeedableRng};
 
 use super::*;
 use crate::camera::CameraModel;
+use crate::geometry::candidate_is_wrong;
 use crate::pad::whycode_art::{WhycodeArt, WhycodeBundleLayout};
 use crate::pad::{Pad, PadConfig};
 use crate::test_support::views::{
@@ -195,11 +196,8 @@ fn upright_fronto_parallel_marker_gives_identity() {
 
 /// Grey noise of the ambiguity suite's frames, grey levels (a small camera's sensor noise).
 const AMBIGUITY_NOISE: f32 = 4.0;
-/// A chosen orientation this far from the truth, with the other candidate closer, is a wrong
-/// pick (the task's definition).
-const WRONG_PICK_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
-
-/// Wrong picks per variant over the seeded views: (wrong, detected).
+/// Wrong picks (method.md §5, [`candidate_is_wrong`]) per variant over the seeded views:
+/// (wrong, detected).
 fn wrong_picks(
     kind: Kind,
     views: &[SeededView],
@@ -216,10 +214,8 @@ fn wrong_picks(
         det.detect(f, &mut out).expect("right size");
         let Some(obs) = out.first() else { continue };
         detected += 1;
-        let e = obs
-            .pose_candidates
-            .map(|c| c.rotation.angle_to(&v.truth.rotation));
-        if e[0] > WRONG_PICK_RAD && e[1] < e[0] {
+        let [chosen, other] = obs.pose_candidates.map(|c| c.normal());
+        if candidate_is_wrong(&chosen, &other, &(v.truth.rotation * Vector3::z())) {
             wrong += 1;
         }
     }
