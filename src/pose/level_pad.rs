@@ -7,7 +7,7 @@
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 
-use super::ambiguity::{self, AmbiguityRule, ChoiceReason};
+use super::ambiguity::{self, AmbiguityRule};
 use super::bundle::PadBundle;
 use super::frames::{self, LevelPad};
 use crate::camera::CameraModel;
@@ -44,8 +44,6 @@ pub struct PadEstimate {
     pub observation: PadObservation,
     /// Which candidate (in the fit's order) was chosen.
     pub chosen_index: usize,
-    /// What decided it.
-    pub reason: ChoiceReason,
     /// The chosen pad normal in the optical frame.
     pub normal_cam: Vector3<f64>,
 }
@@ -99,7 +97,7 @@ impl PadPoseStage {
         let pad = self.bundle.fit(observations, &self.camera)?;
         let candidates = pad.candidates.map(|c| pad_candidate(&c));
         let attitude = level_from_cam.filter(|_| self.config.use_camera_attitude);
-        let (index, reason) = ambiguity::choose(
+        let (index, _) = ambiguity::choose(
             &candidates,
             attitude,
             self.previous.as_ref(),
@@ -133,7 +131,6 @@ impl PadPoseStage {
                 members: pad.members,
             },
             chosen_index: index,
-            reason,
             normal_cam: chosen.rotation * Vector3::z(),
         })
     }
