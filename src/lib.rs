@@ -4,12 +4,17 @@
 //! ```text
 //! FrameSource ──Frame──▶ Detector ──MarkerObservation──▶ pose ──PadObservation──▶ control
 //!  (camera/, sim/)        (fiducial/)                     (pose/)                 (control/)
-//!                                                                                    │ Command
-//!                                                                                    ▼
+//!                              │                             │                       │ Command
+//!                              └───────▶ geometry/ ◀─────────┘                       ▼
 //!                                               runner.rs: the one loop ◀──▶ Vehicle (vehicle/, sim/)
 //! ```
+//! `geometry/` is the pose mathematics of planar markers that detectors and the pose stage
+//! share: IPPE, the circle pose, [`geometry::PoseCandidate`], the pad bundle fits (square tags
+//! and circles) and the one definition of a wrong candidate (method.md §5).
+//!
 //! Dependencies point down the pipeline only: `control` never imports `vehicle`, `fiducial`
-//! never imports `sim`.
+//! never imports `sim`, and `pose` may import `fiducial` but `fiducial` never imports `pose`
+//! (what both need is in `geometry`).
 #![warn(missing_docs)]
 
 pub mod camera;
@@ -17,6 +22,7 @@ pub mod cli;
 pub mod clock;
 pub mod control;
 pub mod fiducial;
+pub mod geometry;
 pub mod pad;
 pub mod pose;
 pub mod record;

@@ -8,14 +8,16 @@ use nalgebra::Vector3;
 
 use super::FrameRecord;
 use crate::control::phase::Phase;
+use crate::geometry::{candidate_is_wrong, WRONG_CANDIDATE_RAD};
 use crate::pose::filter::{TrackedPad, TrackerUpdate};
 use crate::pose::frames::angle_between;
 use crate::pose::level_pad::PadEstimate;
 use crate::sim::devices::FrameTruth;
 use crate::types::{Command, Frame, Timestamp, VehicleState};
 
-/// A candidate or a jump counts as an orientation error beyond this angle (method.md §5).
-pub const ORIENTATION_ERROR_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+/// A pad normal that turns further than this between two detections is a discontinuity
+/// (method.md §5: the same 20 deg as a wrong candidate).
+pub const DISCONTINUITY_RAD: f64 = WRONG_CANDIDATE_RAD;
 
 /// The frame processed in a tick, and what became of it.
 #[derive(Debug, Clone, Copy)]
@@ -139,13 +141,14 @@ impl RecordBuilder {
         rec.other_rms_px = Some(o.candidates[1].reprojection_rms_px);
         rec.normal_jump = self
             .last_normal
-            .map(|n| angle_between(&n, &e.normal_cam) > ORIENTATION_ERROR_RAD);
+            .map(|n| angle_between(&n, &e.normal_cam) > DISCONTINUITY_RAD);
         self.last_normal = Some(e.normal_cam);
         rec.candidate_wrong = f.truth.map(|t| {
-            let true_normal = t.cam_from_pad * Vector3::z();
-            let chosen = angle_between(&(o.candidates[0].rotation * Vector3::z()), &true_normal);
-            let other = angle_between(&(o.candidates[1].rotation * Vector3::z()), &true_normal);
-            chosen > ORIENTATION_ERROR_RAD && other < chosen
+            candidate_is_wrong(
+                &(o.candidates[0].rotation * Vector3::z()),
+                &(o.candidates[1].rotation * Vector3::z()),
+                &(t.cam_from_pad * Vector3::z()),
+            )
         });
     }
 
