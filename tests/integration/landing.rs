@@ -212,9 +212,14 @@ fn nested_24h10_pad_keeps_detecting_below_0_4_m() {
     )
     .expect("flight runs");
     assert!(report.on_pad, "{report:?}");
+    // Frames only: the records are per control tick, and a tick without a new frame detects nothing.
     let low: Vec<_> = records
         .iter()
-        .filter(|r| r.height_m < NESTED_TRACKING_BELOW_M && r.phase == Phase::Descent)
+        .filter(|r| {
+            r.frame_seq.is_some()
+                && r.height_m < NESTED_TRACKING_BELOW_M
+                && r.phase == Phase::Descent
+        })
         .collect();
     assert!(
         low.len() >= 5,
