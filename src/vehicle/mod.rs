@@ -7,6 +7,7 @@
 //! in batches, everything received since the last poll, so the loop sees every sample (a
 //! MAVLink autopilot sends attitude at 50 Hz or more) and every late refusal.
 
+pub mod mavlink;
 pub mod sim;
 
 use thiserror::Error;
