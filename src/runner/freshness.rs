@@ -238,7 +238,8 @@ mod tests {
     #[test]
     fn flying_table() {
         // (last frame, last telemetry, now, needs frames) -> hold or failure kind.
-        let cases: [(f64, f64, f64, bool, Result<Option<Hold>, &str>); 8] = [
+        type Want = Result<Option<Hold>, &'static str>;
+        let cases: [(f64, f64, f64, bool, Want); 8] = [
             (10.0, 10.0, 10.2, true, Ok(None)),
             (10.0, 10.0, 10.5, true, Ok(None)),
             (10.0, 10.0, 10.51, true, Ok(Some(Hold::NoTelemetry))),

@@ -325,8 +325,7 @@ fn a_stall_in_the_approach_sends_neutral_within_half_a_second_then_the_flight_go
     let last_before = f
         .told
         .iter()
-        .filter(|t| t.time() < from && !t.is_neutral())
-        .next_back()
+        .rfind(|t| t.time() < from && !t.is_neutral())
         .map(Told::time)
         .expect("moving before the stall");
     let commands_in_stall: Vec<_> = f
