@@ -293,7 +293,8 @@ impl Loop {
         })
     }
 
-    /// Takes the telemetry and events that arrived since the last tick.
+    /// Takes the telemetry and events that arrived since the last tick. The inbox's buffers are
+    /// kept from tick to tick, so polling allocates nothing once warm.
     fn take_inbox(
         &mut self,
         vehicle: &mut dyn Vehicle,
@@ -301,28 +302,32 @@ impl Loop {
     ) -> anyhow::Result<Option<StopReason>> {
         self.inbox.clear();
         vehicle.poll(&mut self.inbox).context("vehicle telemetry")?;
-        let name = vehicle.name().to_string();
-        for state in std::mem::take(&mut self.inbox.states) {
-            self.accept(&name, state)?;
+        let states = std::mem::take(&mut self.inbox.states);
+        for state in &states {
+            self.accept(vehicle.name(), *state)?;
         }
-        for event in std::mem::take(&mut self.inbox.events) {
+        self.inbox.states = states;
+        for event in self.inbox.events.drain(..) {
+            let name = vehicle.name();
             match event {
                 VehicleEvent::ControlTaken { by } => {
-                    warn!(vehicle = %name, by = %by, t_s = now.as_secs_f64(), "control taken away: stopping");
+                    warn!(vehicle = name, %by, t_s = now.as_secs_f64(), "control taken away: stopping");
                     return Ok(Some(StopReason::ControlTakenAway));
                 }
                 VehicleEvent::Refused { what, reason } => {
+                    let vehicle = name.to_string();
                     return Err(VehicleError::Refused {
-                        vehicle: name,
+                        vehicle,
                         what,
                         reason,
                     }
-                    .into())
+                    .into());
                 }
                 VehicleEvent::LinkLost { reason } => {
-                    return Err(VehicleError::LinkLost { peer: name, reason }.into())
+                    let peer = name.to_string();
+                    return Err(VehicleError::LinkLost { peer, reason }.into());
                 }
-                VehicleEvent::Notice(text) => info!(vehicle = %name, %text, "vehicle says"),
+                VehicleEvent::Notice(text) => info!(vehicle = name, %text, "vehicle says"),
             }
         }
         Ok(None)

@@ -3,7 +3,9 @@
 mod cli;
 mod experiment;
 mod landing;
+mod mavlink_wire;
 mod pad;
+mod python;
 mod run_loop;
 
 /// The release binary under test.
