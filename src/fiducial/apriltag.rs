@@ -21,7 +21,7 @@ use super::tag_family::BuiltinFamily;
 use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec};
 use crate::camera::CameraModel;
 use crate::geometry::ippe::ippe_square;
-use crate::geometry::{MarkerShape, PoseCandidate};
+use crate::geometry::MarkerShape;
 use crate::types::Frame;
 
 /// The C library puts pixel centres at (i + 0.5, j + 0.5); OpenCV at (i, j) (fiducials.md §10.1).
@@ -406,15 +406,7 @@ impl Detector for AprilTagDetector {
             let Ok(poses) = ippe_square(&corners_norm, spec.size_m) else {
                 continue;
             };
-            let pose_candidates = poses.map(|p| {
-                let rms_px = p.rms_norm * focal_px;
-                PoseCandidate {
-                    rotation: p.rotation,
-                    translation_m: p.translation_m,
-                    reprojection_rms_px: rms_px,
-                    score: rms_px,
-                }
-            });
+            let pose_candidates = poses.map(|p| p.candidate(focal_px));
             out.push(MarkerObservation {
                 id,
                 shape: MarkerShape::Square,

@@ -32,6 +32,19 @@ pub struct PlanarPose {
     pub rms_norm: f64,
 }
 
+impl PlanarPose {
+    /// As a marker's pose candidate, its error in pixels at `focal_px`, ranked by that error.
+    pub fn candidate(&self, focal_px: f64) -> super::PoseCandidate {
+        let rms_px = self.rms_norm * focal_px;
+        super::PoseCandidate {
+            rotation: self.rotation,
+            translation_m: self.translation_m,
+            reprojection_rms_px: rms_px,
+            score: rms_px,
+        }
+    }
+}
+
 /// Why IPPE could not produce poses.
 #[derive(Debug, Error, PartialEq)]
 pub enum IppeError {

@@ -119,12 +119,7 @@ mod tests {
             shape: MarkerShape::Square,
             image_points: px,
             size_m: spec.size_m,
-            pose_candidates: poses.map(|p| PoseCandidate {
-                rotation: p.rotation,
-                translation_m: p.translation_m,
-                reprojection_rms_px: p.rms_norm * f,
-                score: p.rms_norm * f,
-            }),
+            pose_candidates: poses.map(|p| p.candidate(f)),
             quality: 50.0,
         }
     }

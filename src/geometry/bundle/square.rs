@@ -230,12 +230,7 @@ mod tests {
             offset_m: Vector2::new(x, y),
             size_m,
             image_points: px,
-            candidates: poses.map(|p| PoseCandidate {
-                rotation: p.rotation,
-                translation_m: p.translation_m,
-                reprojection_rms_px: p.rms_norm * f,
-                score: p.rms_norm * f,
-            }),
+            candidates: poses.map(|p| p.candidate(f)),
             quality: 50.0,
         }
     }
