@@ -1,0 +1,1197 @@
+//! A synthetic camera for autopilot SITL (issue 8): ArduPilot and PX4 simulate the airframe but
+//! have no camera, so this [`FrameSource`] renders the frames the vehicle's camera would see, with
+//! the simulator's renderer, from the pose the vehicle itself reports, of a pad lying at a fixed
+//! place of the autopilot's local frame.
+//!
+//! Owns: the conversion of the reported pose (local NED, heading, `level_from_cam`) into the
+//! renderer's world (ENU, ground at z = 0), the render thread and its pacing, and the hand-over of
+//! finished frames. Refuses: reading telemetry (the backend hands it a [`PoseFeed`]) and any
+//! physics or latency model: a frame shows the world exactly at one telemetry sample, and its
+//! `capture_time` is that sample's time.
+//!
+//! The design decision a reader would question: this is the one part of `sim` with a thread and a
+//! wall clock (style §6 keeps the rest of `sim` pure). A frame takes 30-50 ms to render at
+//! 960x720, and a live loop must not stall that long inside `next_frame`, so the renderer runs on
+//! a thread of its own and this module is a camera driver, an I/O edge, made of `sim`'s pure
+//! parts (the renderer and the pad drawing are its only ingredients, hence its place here).
+
+use std::collections::VecDeque;
+use std::str::FromStr;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use image::GrayImage;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use thiserror::Error;
+use tracing::{debug, error, info, warn};
+
+use crate::camera::{CameraError, CameraModel, FramePoll, FrameSource};
+use crate::clock::{Clock, MonotonicClock};
+use crate::fiducial::{self, MarkerSpec};
+use crate::pad::{Pad, PadConfig, PadError, PadPlacement};
+use crate::pose::frames::{level_from_world, world_from_level, wrap_pi};
+use crate::sim::devices::{FrameTruth, Touchdown, TruthSource};
+use crate::sim::render::{RenderOptions, Renderer};
+use crate::types::{Frame, Timestamp};
+
+/// Frames rendered but not yet taken by the loop, at most. Two covers a loop that is busy
+/// detecting when a frame lands; more would only hand a loop that stalled older frames.
+const FRAME_QUEUE: usize = 2;
+/// Frames whose truth is kept for the records: the simulator's (`devices`) 256, some seconds.
+const TRUTHS_KEPT: usize = 256;
+/// Default render rate, Hz: at 30-50 ms a frame it takes half to three quarters of one core,
+/// which leaves the other core of a two-core machine to the detector and the SITL autopilot.
+pub const DEFAULT_RATE_HZ: f64 = 15.0;
+/// The text of the hang's log line; the SITL harness looks for it (with `unix_s=`).
+pub const HANG_MESSAGE: &str = "synthetic camera: hanging";
+/// Mixed into the seed for the ground texture, so the texture and the noise are independent.
+const GROUND_SEED_MIX: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// Where the vehicle's camera is, as the vehicle's own telemetry says (stamped on the run clock).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraPose {
+    /// When the telemetry was current, on the run clock: the rendered frame's `capture_time`.
+    pub time: Timestamp,
+    /// The camera in the autopilot's local NED frame (north, east, down), metres; the ground is
+    /// at down = 0 (home).
+    pub position_ned_m: Vector3<f64>,
+    /// Heading, radians, 0 = north, + clockwise seen from above.
+    pub heading_rad: f64,
+    /// The camera's attitude in the heading-turned level frame: optical frame to (east = right,
+    /// north = forward, up), as the `VehicleState` field of the same name.
+    pub level_from_cam: UnitQuaternion<f64>,
+}
+
+impl CameraPose {
+    /// True when every number in it is finite (a pose that is not is skipped).
+    pub fn is_finite(&self) -> bool {
+        self.position_ned_m.iter().all(|v| v.is_finite())
+            && self.heading_rad.is_finite()
+            && self.level_from_cam.coords.iter().all(|c| c.is_finite())
+    }
+
+    /// The camera's pose in the renderer's world: optical frame (x right, y down, z forward) to
+    /// ENU with the ground at z = 0. The level frame is turned with the heading, as
+    /// `World::world_from_cam` does.
+    pub fn world_from_cam(&self) -> Isometry3<f64> {
+        let world_from_level =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -self.heading_rad);
+        Isometry3::from_parts(
+            Translation3::from(enu_from_ned(&self.position_ned_m)),
+            world_from_level * self.level_from_cam,
+        )
+    }
+}
+
+/// NED (north, east, down) to ENU (east, north, up): the same point, the axes renamed.
+fn enu_from_ned(v_ned: &Vector3<f64>) -> Vector3<f64> {
+    Vector3::new(v_ned.y, v_ned.x, -v_ned.z)
+}
+
+/// The pad in the autopilot's local frame, lying flat and face up on the ground (down = 0).
+///
+/// `yaw_deg` is [`PadPlacement::yaw_rad`] in degrees: the direction the print's top edge faces,
+/// clockwise from north (0 = top edge north, print's right east; 90 = top edge east). The
+/// placement is `centre_en_m = [east_m, north_m]`, `yaw_rad = yaw_deg.to_radians()`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SyntheticPad {
+    /// North of home, metres.
+    pub north_m: f64,
+    /// East of home, metres.
+    pub east_m: f64,
+    /// The top edge's direction, degrees clockwise from north.
+    pub yaw_deg: f64,
+}
+
+impl SyntheticPad {
+    /// Parses `"NORTH,EAST,YAW"` (metres, metres, degrees), e.g. `"2.0,1.5,30"`; spaces around
+    /// the numbers are allowed.
+    ///
+    /// # Errors
+    /// When there are not exactly three fields, or one is not a finite number; the message names
+    /// the field and quotes the input.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        const NAMES: [&str; 3] = ["NORTH", "EAST", "YAW"];
+        let fields: Vec<&str> = s.split(',').map(str::trim).collect();
+        if fields.len() != NAMES.len() {
+            return Err(format!(
+                "synthetic pad {s:?}: has {} field(s), expected 3: NORTH,EAST,YAW (metres, metres, degrees)",
+                fields.len()
+            ));
+        }
+        let mut values = [0.0; 3];
+        for ((value, field), name) in values.iter_mut().zip(&fields).zip(NAMES) {
+            *value = field
+                .parse::<f64>()
+                .map_err(|_| format!("synthetic pad {s:?}: {name} {field:?} is not a number"))?;
+        }
+        let pad = SyntheticPad {
+            north_m: values[0],
+            east_m: values[1],
+            yaw_deg: values[2],
+        };
+        pad.check()
+            .map_err(|e| format!("synthetic pad {s:?}: {e}"))?;
+        Ok(pad)
+    }
+
+    /// The renderer's placement of this pad (see the type's docs for the mapping).
+    pub fn placement(&self) -> PadPlacement {
+        PadPlacement {
+            centre_en_m: [self.east_m, self.north_m],
+            yaw_rad: self.yaw_deg.to_radians(),
+        }
+    }
+
+    /// `Err` naming the first field that is not finite.
+    fn check(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("NORTH", self.north_m),
+            ("EAST", self.east_m),
+            ("YAW", self.yaw_deg),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("{name} is {v}, expected a finite number"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl FromStr for SyntheticPad {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        SyntheticPad::parse(s)
+    }
+}
+
+/// The newest pose, or `None` before telemetry arrives. Called on the render thread once a tick
+/// (`rate_hz`): it must return at once (read a snapshot; never wait for telemetry).
+pub type PoseFeed = Box<dyn Fn() -> Option<CameraPose> + Send>;
+
+/// How the synthetic camera renders.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SyntheticOptions {
+    /// How often the pose is read and, when it is new, a frame rendered, Hz (default 15).
+    pub rate_hz: f64,
+    /// Seeds the render noise and the ground texture.
+    pub seed: u64,
+    /// Supersampling, noise, blur and exposure.
+    pub render: RenderOptions,
+    /// Fault injection for tests: this many seconds after the first frame was delivered,
+    /// `next_frame` blocks forever, as a hung camera driver would. `None`: never.
+    pub hang_after_s: Option<f64>,
+    /// The pad's drawing; `None`: the marker's default pad ([`PadConfig::default_for`]), the one
+    /// `fly` uses.
+    pub pad: Option<PadConfig>,
+}
+
+impl Default for SyntheticOptions {
+    fn default() -> Self {
+        SyntheticOptions {
+            rate_hz: DEFAULT_RATE_HZ,
+            seed: 0,
+            render: RenderOptions::default(),
+            hang_after_s: None,
+            pad: None,
+        }
+    }
+}
+
+/// Why a synthetic camera could not be built.
+#[derive(Debug, Error)]
+pub enum SyntheticError {
+    /// The render rate is not a usable positive rate.
+    #[error(
+        "synthetic camera: rate_hz is {rate_hz}, expected a positive number of frames per second"
+    )]
+    Rate {
+        /// The rate asked for, Hz.
+        rate_hz: f64,
+    },
+    /// The hang delay is negative or not finite.
+    #[error("synthetic camera: hang_after_s is {hang_after_s}, expected a non-negative number of seconds")]
+    HangAfter {
+        /// The delay asked for, seconds.
+        hang_after_s: f64,
+    },
+    /// A number of the pad's place is not finite.
+    #[error("synthetic pad: {reason}")]
+    PadPlace {
+        /// Which field, and its value.
+        reason: String,
+    },
+    /// The pad cannot be drawn.
+    #[error("synthetic camera: drawing the {marker} pad")]
+    Pad {
+        /// The fiducial system.
+        marker: fiducial::Kind,
+        /// What was wrong.
+        #[source]
+        source: PadError,
+    },
+    /// The operating system refused the render thread.
+    #[error("synthetic camera: cannot start the render thread")]
+    Spawn(#[source] std::io::Error),
+}
+
+/// What the render thread and [`SyntheticTruth`] share.
+#[derive(Debug, Default)]
+struct TruthState {
+    /// The newest finite pose the thread read, rendered or not.
+    last_pose: Option<CameraPose>,
+    /// The truth of the last [`TRUTHS_KEPT`] frames, by seq.
+    frames: VecDeque<(u64, FrameTruth)>,
+    /// Latched by the first [`SyntheticTruth::mark_touchdown`].
+    touchdown: Option<Touchdown>,
+}
+
+fn lock(state: &Mutex<TruthState>) -> MutexGuard<'_, TruthState> {
+    // Plain data, consistent after every statement: a panic elsewhere leaves nothing half-made.
+    state
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// The truth behind the synthetic frames, for the records and the landing's metrics: each frame's
+/// pad relative to the pose it was rendered from, and the touchdown when the caller says it
+/// happened (the autopilot knows when it landed; this module cannot tell).
+#[derive(Debug, Clone)]
+pub struct SyntheticTruth {
+    state: Arc<Mutex<TruthState>>,
+    placement: PadPlacement,
+    half_width_m: f64,
+}
+
+impl SyntheticTruth {
+    /// Latches the touchdown at `time`, judged from the newest pose the camera read (at most one
+    /// render tick old): the horizontal distance from the camera to the pad centre, and whether a
+    /// square footprint of side `footprint_m` (metres, turned with the heading, centred on the
+    /// camera) lies inside the pad's outline; a non-finite footprint is never on the pad. The
+    /// first call wins; later calls return it unchanged. `None` before any pose arrived.
+    pub fn mark_touchdown(&self, time: Timestamp, footprint_m: f64) -> Option<Touchdown> {
+        let mut s = lock(&self.state);
+        if s.touchdown.is_none() {
+            s.touchdown = s.last_pose.map(|p| {
+                judge_touchdown(&p, &self.placement, self.half_width_m, footprint_m, time)
+            });
+        }
+        s.touchdown
+    }
+
+    /// The newest finite pose the camera read.
+    pub fn last_pose(&self) -> Option<CameraPose> {
+        lock(&self.state).last_pose
+    }
+}
+
+impl TruthSource for SyntheticTruth {
+    fn frame_truth(&self, seq: u64) -> Option<FrameTruth> {
+        lock(&self.state)
+            .frames
+            .iter()
+            .rev()
+            .find(|(s, _)| *s == seq)
+            .map(|(_, t)| *t)
+    }
+
+    fn touchdown(&self) -> Option<Touchdown> {
+        lock(&self.state).touchdown
+    }
+}
+
+/// The pad relative to the camera at `pose`, as the simulator's truth defines it.
+fn frame_truth(pose: &CameraPose, placement: &PadPlacement) -> FrameTruth {
+    let world_from_cam = pose.world_from_cam();
+    let world_from_pad = placement.world_from_pad();
+    let rel = world_from_pad.translation.vector - world_from_cam.translation.vector;
+    FrameTruth {
+        target_level_m: level_from_world(pose.heading_rad, &rel),
+        pad_yaw_rad: wrap_pi(placement.yaw_rad - pose.heading_rad),
+        cam_from_pad: world_from_cam.rotation.inverse() * world_from_pad.rotation,
+    }
+}
+
+/// The touchdown at `pose`, as the simulator judges it (method.md §3): the horizontal error
+/// and whether the heading-turned footprint lies inside the outline.
+fn judge_touchdown(
+    pose: &CameraPose,
+    placement: &PadPlacement,
+    half_width_m: f64,
+    footprint_m: f64,
+    time: Timestamp,
+) -> Touchdown {
+    let [cam_e, cam_n] = [pose.position_ned_m.y, pose.position_ned_m.x];
+    let [pad_e, pad_n] = placement.centre_en_m;
+    let h = footprint_m / 2.0;
+    let on_pad = [(-h, -h), (h, -h), (h, h), (-h, h)].iter().all(|&(r, f)| {
+        let w = world_from_level(pose.heading_rad, &Vector3::new(r, f, 0.0));
+        let [x, y] = placement.pad_from_world(cam_e + w.x, cam_n + w.y);
+        // NaN compares false: a footprint that is not a number is not on the pad.
+        x.abs() <= half_width_m && y.abs() <= half_width_m
+    });
+    Touchdown {
+        time_s: time.as_secs_f64(),
+        error_m: (cam_e - pad_e).hypot(cam_n - pad_n),
+        on_pad,
+    }
+}
+
+/// A [`FrameSource`] that renders the pad from the poses a [`PoseFeed`] reports.
+///
+/// The render thread reads the feed every `1 / rate_hz` seconds and renders a frame whenever the
+/// pose's time is newer than the last one rendered (an unchanged pose is not rendered again: the
+/// frame would be a copy of the last). Dropping the camera stops the thread and waits for it.
+pub struct SyntheticCamera {
+    camera: CameraModel,
+    markers: Vec<MarkerSpec>,
+    clock: MonotonicClock,
+    frames: Receiver<Frame>,
+    /// Frames sent and not yet received: the thread renders only while fewer than [`FRAME_QUEUE`].
+    in_flight: Arc<AtomicUsize>,
+    recycled: Sender<GrayImage>,
+    /// Dropping it tells the thread to stop.
+    stop: Option<Sender<()>>,
+    thread: Option<JoinHandle<()>>,
+    skipped: Arc<AtomicU64>,
+    truth: SyntheticTruth,
+    hang_after: Option<Duration>,
+    first_delivery: Option<Timestamp>,
+    ended: bool,
+}
+
+impl std::fmt::Debug for SyntheticCamera {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SyntheticCamera")
+            .field("camera", &self.camera)
+            .field("hang_after", &self.hang_after)
+            .field("ended", &self.ended)
+            .finish_non_exhaustive()
+    }
+}
+
+impl SyntheticCamera {
+    /// Draws the `marker` pad at `pad`, builds the renderer for `camera` (the per-sample ray
+    /// table is computed here, on the caller's thread) and starts the render thread. `clock` is
+    /// the run clock the feed's poses are stamped on.
+    ///
+    /// # Errors
+    /// A rate that is not positive, a negative or non-finite hang delay, a pad place that is not
+    /// finite, a pad that cannot be drawn, or a refused thread.
+    pub fn new(
+        camera: CameraModel,
+        marker: fiducial::Kind,
+        pad: SyntheticPad,
+        feed: PoseFeed,
+        clock: MonotonicClock,
+        options: SyntheticOptions,
+    ) -> Result<Self, SyntheticError> {
+        let rate_hz = options.rate_hz;
+        let period = (rate_hz.is_finite() && rate_hz > 0.0)
+            .then(|| Duration::try_from_secs_f64(1.0 / rate_hz).ok())
+            .flatten()
+            .ok_or(SyntheticError::Rate { rate_hz })?;
+        let hang_after = options
+            .hang_after_s
+            .map(|s| {
+                Duration::try_from_secs_f64(s)
+                    .map_err(|_| SyntheticError::HangAfter { hang_after_s: s })
+            })
+            .transpose()?;
+        pad.check()
+            .map_err(|reason| SyntheticError::PadPlace { reason })?;
+        let config = options
+            .pad
+            .clone()
+            .unwrap_or_else(|| PadConfig::default_for(marker));
+        let drawn =
+            Pad::new(marker, &config).map_err(|source| SyntheticError::Pad { marker, source })?;
+        let placement = pad.placement();
+        let state = Arc::new(Mutex::new(TruthState::default()));
+        let truth = SyntheticTruth {
+            state: state.clone(),
+            placement,
+            half_width_m: drawn.half_width_m(),
+        };
+        let markers = drawn.markers().to_vec();
+        let renderer = Renderer::new(
+            camera.clone(),
+            options.render,
+            options.seed ^ GROUND_SEED_MIX,
+        );
+        let (frame_tx, frames) = mpsc::sync_channel(FRAME_QUEUE);
+        let (recycled, pool) = mpsc::channel();
+        let (stop, stop_rx) = mpsc::channel();
+        let in_flight = Arc::new(AtomicUsize::new(0));
+        let skipped = Arc::new(AtomicU64::new(0));
+        let worker = RenderThread {
+            renderer,
+            pad: drawn,
+            placement,
+            rng: StdRng::seed_from_u64(options.seed),
+            feed,
+            frames: frame_tx,
+            in_flight: in_flight.clone(),
+            pool,
+            spare: None,
+            stop: stop_rx,
+            period,
+            skipped: skipped.clone(),
+            state,
+            seq: 0,
+            last_time: None,
+        };
+        let thread = std::thread::Builder::new()
+            .name("synthetic-camera".into())
+            .spawn(move || worker.run())
+            .map_err(SyntheticError::Spawn)?;
+        Ok(SyntheticCamera {
+            camera,
+            markers,
+            clock,
+            frames,
+            in_flight,
+            recycled,
+            stop: Some(stop),
+            thread: Some(thread),
+            skipped,
+            truth,
+            hang_after,
+            first_delivery: None,
+            ended: false,
+        })
+    }
+
+    /// The pad's markers, as the detector needs them (the pad drawn is the pad detected).
+    pub fn markers(&self) -> &[MarkerSpec] {
+        &self.markers
+    }
+
+    /// The truth behind the frames; a handle to shared state, so keep it for the run's records.
+    pub fn truth(&self) -> SyntheticTruth {
+        self.truth.clone()
+    }
+
+    /// Poses skipped so far because a number in them was not finite.
+    pub fn skipped_poses(&self) -> u64 {
+        self.skipped.load(Ordering::Relaxed)
+    }
+
+    /// When the fault injection hangs: `hang_after` past the first delivery.
+    fn hang_at(&self) -> Option<Timestamp> {
+        Some(self.first_delivery? + self.hang_after?)
+    }
+
+    /// Blocks this thread for ever, as a hung camera driver does, after one log line.
+    fn hang(&mut self) -> ! {
+        // A hung driver delivers nothing; rendering on would only burn a core.
+        self.stop.take();
+        let unix_s = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        // In the message, not a field: the fmt subscriber styles field names with ANSI codes
+        // (even into a pipe), and the SITL harness must find `unix_s=` verbatim.
+        warn!("{}", hang_line(unix_s));
+        loop {
+            std::thread::park();
+        }
+    }
+
+    /// The stream ended because the render thread is gone: logs why, once.
+    fn end(&mut self) -> FramePoll {
+        if !self.ended {
+            self.ended = true;
+            let reason = match self.thread.take().map(JoinHandle::join) {
+                Some(Err(payload)) => panic_text(payload.as_ref()),
+                Some(Ok(())) => "it stopped".to_string(),
+                None => "it is gone".to_string(),
+            };
+            error!(%reason, "synthetic camera: render thread ended, no more frames");
+        }
+        FramePoll::Ended
+    }
+}
+
+/// The hang's log line: [`HANG_MESSAGE`] and the wall time, seconds since the Unix epoch, to the
+/// microsecond.
+fn hang_line(unix_s: f64) -> String {
+    format!("{HANG_MESSAGE} unix_s={unix_s:.6}")
+}
+
+fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        format!("it panicked: {s}")
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        format!("it panicked: {s}")
+    } else {
+        "it panicked".to_string()
+    }
+}
+
+impl FrameSource for SyntheticCamera {
+    fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    fn next_frame(&mut self, deadline: Timestamp) -> Result<FramePoll, CameraError> {
+        if self.ended {
+            return Ok(FramePoll::Ended);
+        }
+        let hang_at = self.hang_at();
+        let hang_due = |clock: &MonotonicClock| hang_at.is_some_and(|t| clock.now() >= t);
+        if hang_due(&self.clock) {
+            self.hang();
+        }
+        // Wake at the hang's moment too, so a long deadline cannot postpone it.
+        let wait_until = hang_at.map_or(deadline, |h| h.min(deadline));
+        let mut newest = match self.frames.recv_timeout(self.clock.until(wait_until)) {
+            Ok(frame) => frame,
+            Err(RecvTimeoutError::Timeout) => {
+                if hang_due(&self.clock) {
+                    self.hang();
+                }
+                return Ok(FramePoll::NotYet);
+            }
+            Err(RecvTimeoutError::Disconnected) => return Ok(self.end()),
+        };
+        self.in_flight.fetch_sub(1, Ordering::AcqRel);
+        // Latest wins: frames queued behind it are older views, so hand their buffers back.
+        while let Ok(frame) = self.frames.try_recv() {
+            self.in_flight.fetch_sub(1, Ordering::AcqRel);
+            let older = std::mem::replace(&mut newest, frame);
+            self.recycle(older);
+        }
+        if self.first_delivery.is_none() {
+            self.first_delivery = Some(self.clock.now());
+        }
+        Ok(FramePoll::Frame(newest))
+    }
+
+    fn recycle(&mut self, frame: Frame) {
+        // A dead thread reuses nothing; the buffer is then simply dropped.
+        let _ = self.recycled.send(frame.image);
+    }
+}
+
+impl Drop for SyntheticCamera {
+    fn drop(&mut self) {
+        self.stop.take();
+        if let Some(thread) = self.thread.take() {
+            // At most one render (and one feed call) to wait for.
+            if let Err(payload) = thread.join() {
+                debug!(reason = %panic_text(payload.as_ref()), "synthetic camera: render thread had died");
+            }
+        }
+    }
+}
+
+/// The render thread's state: everything it needs, owned.
+struct RenderThread {
+    renderer: Renderer,
+    pad: Pad,
+    placement: PadPlacement,
+    rng: StdRng,
+    feed: PoseFeed,
+    frames: SyncSender<Frame>,
+    in_flight: Arc<AtomicUsize>,
+    pool: Receiver<GrayImage>,
+    /// A buffer kept from a frame the queue had no room for.
+    spare: Option<GrayImage>,
+    stop: Receiver<()>,
+    period: Duration,
+    skipped: Arc<AtomicU64>,
+    state: Arc<Mutex<TruthState>>,
+    seq: u64,
+    /// The time of the last pose rendered.
+    last_time: Option<Timestamp>,
+}
+
+/// The camera is gone: nobody will take frames any more.
+struct Gone;
+
+impl RenderThread {
+    fn run(mut self) {
+        let mut next_tick = Instant::now();
+        loop {
+            match self
+                .stop
+                .recv_timeout(next_tick.saturating_duration_since(Instant::now()))
+            {
+                Err(RecvTimeoutError::Timeout) => {}
+                // A message or a dropped sender: either way the camera wants no more frames.
+                Ok(()) | Err(RecvTimeoutError::Disconnected) => return,
+            }
+            next_tick += self.period;
+            // Behind after a slow render: start the schedule again rather than burst to catch up.
+            next_tick = next_tick.max(Instant::now());
+            if self.tick().is_err() {
+                return;
+            }
+        }
+    }
+
+    /// Reads the feed and renders the pose when it is new and the loop has room for a frame.
+    fn tick(&mut self) -> Result<(), Gone> {
+        let Some(pose) = (self.feed)() else {
+            return Ok(());
+        };
+        if !pose.is_finite() {
+            let n = self.skipped.fetch_add(1, Ordering::Relaxed) + 1;
+            if n.is_power_of_two() {
+                warn!(
+                    skipped = n,
+                    ?pose,
+                    "synthetic camera: pose with a non-finite number skipped"
+                );
+            }
+            return Ok(());
+        }
+        if lock(&self.state).last_pose.replace(pose).is_none() {
+            info!("synthetic camera: first pose, rendering");
+        }
+        if self.last_time.is_some_and(|t| pose.time <= t) {
+            return Ok(());
+        }
+        if self.in_flight.load(Ordering::Acquire) >= FRAME_QUEUE {
+            // The loop is not taking frames; render again once it does, from the newest pose.
+            return Ok(());
+        }
+        let mut image = self
+            .spare
+            .take()
+            .or_else(|| self.pool.try_recv().ok())
+            .unwrap_or_default();
+        self.renderer.render(
+            &pose.world_from_cam(),
+            &self.pad,
+            &self.placement,
+            &mut self.rng,
+            &mut image,
+        );
+        self.seq += 1;
+        self.last_time = Some(pose.time);
+        {
+            let mut s = lock(&self.state);
+            s.frames
+                .push_back((self.seq, frame_truth(&pose, &self.placement)));
+            if s.frames.len() > TRUTHS_KEPT {
+                s.frames.pop_front();
+            }
+        }
+        let frame = Frame {
+            seq: self.seq,
+            capture_time: pose.time,
+            image,
+        };
+        self.in_flight.fetch_add(1, Ordering::AcqRel);
+        match self.frames.try_send(frame) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(frame)) => {
+                self.in_flight.fetch_sub(1, Ordering::AcqRel);
+                debug!(
+                    seq = frame.seq,
+                    "synthetic camera: queue full, frame dropped"
+                );
+                self.spare = Some(frame.image);
+                Ok(())
+            }
+            Err(TrySendError::Disconnected(_)) => Err(Gone),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fiducial::{Kind, MarkerObservation};
+    use crate::pose::frames::level_from_cam_for_tilt;
+    use nalgebra::Point2;
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    /// The pad system the tests fly: the paper's nested AprilTag pad.
+    const MARKER: Kind = Kind::AprilTag48h12;
+    /// The camera's height above the ground, metres: the pad (0.36 m) spans about 120 px.
+    const HEIGHT_M: f64 = 1.5;
+    /// Long enough for a render on a loaded machine; the tests wait on the channel, not a clock.
+    const GENEROUS: Duration = Duration::from_secs(20);
+    /// Detected corners sit within a fraction of a pixel of the truth at this size and noise
+    /// (the AprilTag tests' ray-cast round trip); 2 px is generous, while a wrong axis, sign or
+    /// scale puts the centre tens of pixels off.
+    const CENTRE_TOL_PX: f64 = 2.0;
+    /// The top edge's direction in the image: corners are sub-pixel over a ~100 px tag, so the
+    /// angle is good to a fraction of a degree; a wrong yaw mapping is off by 90 deg or more.
+    const YAW_TOL_DEG: f64 = 3.0;
+
+    /// A small camera keeps each test's ray table and render quick.
+    fn camera() -> CameraModel {
+        CameraModel::from_hfov(640, 480, 70.0)
+    }
+
+    fn options() -> SyntheticOptions {
+        SyntheticOptions {
+            rate_hz: 30.0,
+            seed: 7,
+            render: RenderOptions {
+                supersample: 2,
+                noise_sd: 1.0,
+                ..RenderOptions::default()
+            },
+            ..SyntheticOptions::default()
+        }
+    }
+
+    /// Straight down from `HEIGHT_M` above (north, east), at `time_s`.
+    fn looking_down(time_s: f64, north_m: f64, east_m: f64, heading_rad: f64) -> CameraPose {
+        CameraPose {
+            time: Timestamp::from_secs_f64(time_s),
+            position_ned_m: Vector3::new(north_m, east_m, -HEIGHT_M),
+            heading_rad,
+            level_from_cam: level_from_cam_for_tilt(-FRAC_PI_2),
+        }
+    }
+
+    fn pad_at(north_m: f64, east_m: f64, yaw_deg: f64) -> SyntheticPad {
+        SyntheticPad {
+            north_m,
+            east_m,
+            yaw_deg,
+        }
+    }
+
+    fn start(
+        pad: SyntheticPad,
+        feed: PoseFeed,
+        options: SyntheticOptions,
+    ) -> (SyntheticCamera, MonotonicClock) {
+        let clock = MonotonicClock::start();
+        let cam =
+            SyntheticCamera::new(camera(), MARKER, pad, feed, clock, options).expect("builds");
+        (cam, clock)
+    }
+
+    fn fixed(pose: CameraPose) -> PoseFeed {
+        Box::new(move || Some(pose))
+    }
+
+    fn next(cam: &mut SyntheticCamera, clock: &MonotonicClock) -> Frame {
+        match cam.next_frame(clock.now() + GENEROUS).expect("polls") {
+            FramePoll::Frame(f) => f,
+            other => panic!("expected a frame, got {other:?}"),
+        }
+    }
+
+    /// The outermost marker (centred on the pad) as the project's detector finds it.
+    fn detect_outer(cam: &SyntheticCamera, frame: &Frame) -> MarkerObservation {
+        let mut detector = fiducial::build(MARKER, cam.camera(), cam.markers()).expect("detector");
+        let mut found = Vec::new();
+        detector.detect(frame, &mut found).expect("detects");
+        let outer = cam.markers()[0].id;
+        found
+            .into_iter()
+            .find(|o| o.id == outer)
+            .unwrap_or_else(|| panic!("marker {outer} not detected"))
+    }
+
+    fn centre(o: &MarkerObservation) -> Point2<f64> {
+        let sum = o
+            .image_points
+            .iter()
+            .fold(Vector3::zeros(), |acc: Vector3<f64>, p| {
+                acc + Vector3::new(p.x, p.y, 0.0)
+            });
+        Point2::new(sum.x / 4.0, sum.y / 4.0)
+    }
+
+    /// Where the pad centre must appear for a camera straight down over (0, 0) at `HEIGHT_M`:
+    /// image right and up by the level offsets, pinhole-scaled.
+    fn expected_px(right_m: f64, forward_m: f64) -> Point2<f64> {
+        let c = camera();
+        Point2::new(
+            c.cx + c.fx * right_m / HEIGHT_M,
+            c.cy - c.fy * forward_m / HEIGHT_M,
+        )
+    }
+
+    fn assert_near(got: Point2<f64>, want: Point2<f64>) {
+        assert!(
+            (got - want).norm() < CENTRE_TOL_PX,
+            "pad centre at {got}, expected {want}"
+        );
+    }
+
+    #[test]
+    fn parse_accepts_three_finite_numbers() {
+        assert_eq!(
+            SyntheticPad::parse("2.0,1.5,30"),
+            Ok(pad_at(2.0, 1.5, 30.0))
+        );
+        assert_eq!(" -1 , 0.25 ,-45 ".parse(), Ok(pad_at(-1.0, 0.25, -45.0)));
+    }
+
+    #[test]
+    fn parse_rejects_bad_input_naming_what_is_wrong() {
+        let cases = [
+            ("1,2", "2 field(s)"),
+            ("1,2,3,4", "4 field(s)"),
+            ("", "1 field(s)"),
+            ("nan,0,0", "NORTH is NaN"),
+            ("0,inf,0", "EAST is inf"),
+            ("0,0,-infinity", "YAW is -inf"),
+            ("0,x,0", "EAST \"x\" is not a number"),
+            ("0,0,", "YAW \"\" is not a number"),
+        ];
+        for (input, wanted) in cases {
+            let e = SyntheticPad::parse(input).expect_err(input);
+            assert!(
+                e.contains(wanted) && e.contains(&format!("{input:?}")),
+                "{input:?}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn new_refuses_bad_options_and_places() {
+        let build = |pad, options| {
+            SyntheticCamera::new(
+                camera(),
+                MARKER,
+                pad,
+                Box::new(|| None),
+                MonotonicClock::start(),
+                options,
+            )
+        };
+        for rate_hz in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e-300] {
+            let o = SyntheticOptions {
+                rate_hz,
+                ..options()
+            };
+            assert!(
+                matches!(
+                    build(pad_at(0.0, 0.0, 0.0), o),
+                    Err(SyntheticError::Rate { .. })
+                ),
+                "{rate_hz}"
+            );
+        }
+        for hang in [-1.0, f64::NAN] {
+            let o = SyntheticOptions {
+                hang_after_s: Some(hang),
+                ..options()
+            };
+            assert!(matches!(
+                build(pad_at(0.0, 0.0, 0.0), o),
+                Err(SyntheticError::HangAfter { .. })
+            ));
+        }
+        let e = build(pad_at(0.0, f64::NAN, 0.0), options()).expect_err("NaN east");
+        assert!(e.to_string().contains("EAST is NaN"), "{e}");
+        let no_levels = SyntheticOptions {
+            pad: Some(PadConfig {
+                nesting_levels: 0,
+                ..PadConfig::default()
+            }),
+            ..options()
+        };
+        assert!(matches!(
+            build(pad_at(0.0, 0.0, 0.0), no_levels),
+            Err(SyntheticError::Pad { .. })
+        ));
+    }
+
+    #[test]
+    fn ned_pose_maps_into_the_renderers_enu_world() {
+        let pose = CameraPose {
+            time: Timestamp::ZERO,
+            position_ned_m: Vector3::new(1.0, 2.0, -3.0),
+            heading_rad: FRAC_PI_2,
+            level_from_cam: level_from_cam_for_tilt(0.0),
+        };
+        let w = pose.world_from_cam();
+        assert!((w.translation.vector - Vector3::new(2.0, 1.0, 3.0)).norm() < 1e-12);
+        // Looking level along a heading of east: optical forward is east, image right is south.
+        assert!((w.rotation * Vector3::z() - Vector3::x()).norm() < 1e-12);
+        assert!((w.rotation * Vector3::x() + Vector3::y()).norm() < 1e-12);
+        let placement = pad_at(2.0, 1.5, 30.0).placement();
+        assert_eq!(placement.centre_en_m, [1.5, 2.0]);
+        assert!((placement.yaw_rad - 30f64.to_radians()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn camera_over_the_pad_sees_it_at_the_image_centre_at_the_pose_time() {
+        let pose = looking_down(12.5, 2.0, 1.5, 0.0);
+        let (mut cam, clock) = start(pad_at(2.0, 1.5, 0.0), fixed(pose), options());
+        let frame = next(&mut cam, &clock);
+        assert_eq!(frame.capture_time, pose.time);
+        assert_eq!((frame.image.width(), frame.image.height()), (640, 480));
+        assert_near(centre(&detect_outer(&cam, &frame)), expected_px(0.0, 0.0));
+    }
+
+    #[test]
+    fn pad_east_of_a_north_facing_drone_appears_right_of_centre() {
+        let (mut cam, clock) = start(
+            pad_at(0.0, 0.3, 0.0),
+            fixed(looking_down(1.0, 0.0, 0.0, 0.0)),
+            options(),
+        );
+        let frame = next(&mut cam, &clock);
+        assert_near(centre(&detect_outer(&cam, &frame)), expected_px(0.3, 0.0));
+    }
+
+    #[test]
+    fn pad_north_of_an_east_facing_drone_appears_left_of_centre() {
+        let (mut cam, clock) = start(
+            pad_at(0.3, 0.0, 0.0),
+            fixed(looking_down(1.0, 0.0, 0.0, FRAC_PI_2)),
+            options(),
+        );
+        let frame = next(&mut cam, &clock);
+        assert_near(centre(&detect_outer(&cam, &frame)), expected_px(-0.3, 0.0));
+    }
+
+    #[test]
+    fn pad_yaw_90_faces_its_top_edge_east() {
+        let (mut cam, clock) = start(
+            pad_at(0.0, 0.0, 90.0),
+            fixed(looking_down(1.0, 0.0, 0.0, 0.0)),
+            options(),
+        );
+        let frame = next(&mut cam, &clock);
+        let o = detect_outer(&cam, &frame);
+        // IPPE order: corners 2 and 3 are the images of the marker's top edge (y = -s/2).
+        let p = o.image_points;
+        let top = Point2::new((p[2].x + p[3].x) / 2.0, (p[2].y + p[3].y) / 2.0) - centre(&o);
+        // Heading north, looking down: image right is east.
+        let angle_deg = top.y.atan2(top.x).to_degrees();
+        assert!(
+            angle_deg.abs() < YAW_TOL_DEG,
+            "top edge at {angle_deg} deg from image right"
+        );
+        let truth = cam.truth().frame_truth(frame.seq).expect("truth kept");
+        assert!((truth.pad_yaw_rad - FRAC_PI_2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn no_pose_means_not_yet_until_the_deadline() {
+        let (mut cam, clock) = start(pad_at(0.0, 0.0, 0.0), Box::new(|| None), options());
+        let deadline = clock.now() + Duration::from_millis(300);
+        assert!(matches!(cam.next_frame(deadline), Ok(FramePoll::NotYet)));
+        assert!(clock.now() >= deadline, "returned before the deadline");
+        // A deadline already passed answers at once.
+        assert!(matches!(
+            cam.next_frame(Timestamp::ZERO),
+            Ok(FramePoll::NotYet)
+        ));
+        assert_eq!(cam.truth().last_pose(), None);
+    }
+
+    #[test]
+    fn each_new_pose_is_one_frame_stamped_with_its_time() {
+        // The feed's clock advances one second a call: every tick is a new telemetry sample.
+        let calls = AtomicUsize::new(0);
+        let feed: PoseFeed = Box::new(move || {
+            let n = calls.fetch_add(1, Ordering::Relaxed);
+            Some(looking_down(1.0 + n as f64, 0.0, 0.0, 0.0))
+        });
+        let (mut cam, clock) = start(pad_at(0.0, 0.0, 0.0), feed, options());
+        let mut last: Option<Frame> = None;
+        for _ in 0..4 {
+            let f = next(&mut cam, &clock);
+            let t = f.capture_time.as_secs_f64();
+            assert_eq!(t, t.round(), "capture time {t} is not a pose's time");
+            if let Some(prev) = &last {
+                assert!(f.seq > prev.seq && f.capture_time > prev.capture_time);
+            }
+            if let Some(prev) = last.replace(f) {
+                cam.recycle(prev);
+            }
+        }
+    }
+
+    #[test]
+    fn an_unchanged_pose_is_rendered_once() {
+        let (mut cam, clock) = start(
+            pad_at(0.0, 0.0, 0.0),
+            fixed(looking_down(1.0, 0.0, 0.0, 0.0)),
+            options(),
+        );
+        next(&mut cam, &clock);
+        // Several ticks at 30 Hz; none may bring a second copy of the same sample.
+        let deadline = clock.now() + Duration::from_millis(200);
+        assert!(matches!(cam.next_frame(deadline), Ok(FramePoll::NotYet)));
+    }
+
+    #[test]
+    fn non_finite_poses_are_skipped_and_counted() {
+        let calls = AtomicUsize::new(0);
+        let feed: PoseFeed = Box::new(move || {
+            let mut pose = looking_down(2.0, 0.0, 0.0, 0.0);
+            if calls.fetch_add(1, Ordering::Relaxed) == 0 {
+                pose.position_ned_m.z = f64::NAN;
+            }
+            Some(pose)
+        });
+        let (mut cam, clock) = start(pad_at(0.0, 0.0, 0.0), feed, options());
+        let frame = next(&mut cam, &clock);
+        assert_eq!(frame.capture_time, Timestamp::from_secs_f64(2.0));
+        assert_eq!(cam.skipped_poses(), 1);
+        let bad = CameraPose {
+            heading_rad: f64::INFINITY,
+            ..looking_down(0.0, 0.0, 0.0, 0.0)
+        };
+        assert!(!bad.is_finite());
+    }
+
+    #[test]
+    fn a_dead_render_thread_ends_the_stream() {
+        let (mut cam, clock) = start(
+            pad_at(0.0, 0.0, 0.0),
+            Box::new(|| panic!("the feed's telemetry snapshot is gone")),
+            options(),
+        );
+        assert!(matches!(
+            cam.next_frame(clock.now() + GENEROUS),
+            Ok(FramePoll::Ended)
+        ));
+        assert!(matches!(
+            cam.next_frame(clock.now() + GENEROUS),
+            Ok(FramePoll::Ended)
+        ));
+    }
+
+    #[test]
+    fn touchdown_is_judged_from_the_last_pose_when_the_caller_says() {
+        let (mut cam, clock) = start(
+            pad_at(0.0, 0.0, 0.0),
+            fixed(looking_down(3.0, 0.1, 0.0, PI)),
+            options(),
+        );
+        let truth = cam.truth();
+        assert_eq!(truth.touchdown(), None);
+        let frame = next(&mut cam, &clock);
+        let t = truth.frame_truth(frame.seq).expect("truth kept");
+        // Facing south from 0.1 m north: the pad is 0.1 m ahead and 1.5 m below.
+        assert!((t.target_level_m - Vector3::new(0.0, 0.1, -HEIGHT_M)).norm() < 1e-12);
+        let spark_footprint_m = 0.143;
+        let td = truth
+            .mark_touchdown(Timestamp::from_secs_f64(4.0), spark_footprint_m)
+            .expect("a pose was read");
+        assert!(
+            (td.error_m - 0.1).abs() < 1e-12 && td.on_pad && td.time_s == 4.0,
+            "{td:?}"
+        );
+        // Latched: a later call with a footprint too big for the pad changes nothing.
+        assert_eq!(
+            truth.mark_touchdown(Timestamp::from_secs_f64(9.0), 1.0),
+            Some(td)
+        );
+        assert_eq!(truth.touchdown(), Some(td));
+        let far = judge_touchdown(
+            &looking_down(0.0, 0.3, 0.0, 0.0),
+            &pad_at(0.0, 0.0, 0.0).placement(),
+            0.18,
+            0.143,
+            Timestamp::ZERO,
+        );
+        assert!(!far.on_pad);
+        let nan = judge_touchdown(
+            &looking_down(0.0, 0.0, 0.0, 0.0),
+            &pad_at(0.0, 0.0, 0.0).placement(),
+            0.18,
+            f64::NAN,
+            Timestamp::ZERO,
+        );
+        assert!(!nan.on_pad);
+    }
+
+    /// Log output captured from one thread's subscriber.
+    #[derive(Clone, Default)]
+    struct Captured(Arc<Mutex<Vec<u8>>>);
+
+    impl std::io::Write for Captured {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().expect("test lock").extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn hang_blocks_past_the_deadline_after_one_parsable_line() {
+        let options = SyntheticOptions {
+            hang_after_s: Some(0.0),
+            ..options()
+        };
+        let (mut cam, clock) = start(
+            pad_at(0.0, 0.0, 0.0),
+            fixed(looking_down(1.0, 0.0, 0.0, 0.0)),
+            options,
+        );
+        let log = Captured::default();
+        let writer = log.clone();
+        // The subscriber keeps its default colours: the line must survive them.
+        let subscriber = tracing_subscriber::fmt()
+            .with_writer(move || writer.clone())
+            .finish();
+        let (tx, rx) = mpsc::channel();
+        // The hang parks this thread for ever; the test process ends without it.
+        std::thread::spawn(move || {
+            tracing::subscriber::with_default(subscriber, || {
+                let first = cam.next_frame(clock.now() + GENEROUS);
+                let _ = tx.send(matches!(first, Ok(FramePoll::Frame(_))));
+                let _ = cam.next_frame(clock.now() + Duration::from_millis(50));
+                let _ = tx.send(false);
+            });
+        });
+        assert_eq!(rx.recv_timeout(GENEROUS), Ok(true), "the first frame came");
+        let waited = Instant::now();
+        let text = loop {
+            let text = String::from_utf8_lossy(&log.0.lock().expect("test lock")).into_owned();
+            if text.contains(HANG_MESSAGE) || waited.elapsed() > GENEROUS {
+                break text;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let lines: Vec<&str> = text.lines().filter(|l| l.contains(HANG_MESSAGE)).collect();
+        assert_eq!(lines.len(), 1, "{text}");
+        let value = lines[0]
+            .split("unix_s=")
+            .nth(1)
+            .expect("unix_s= in the line");
+        let number: String = value
+            .chars()
+            .take_while(|c| c.is_ascii_digit() || *c == '.')
+            .collect();
+        let decimals = number.split('.').nth(1).map_or(0, str::len);
+        assert!(decimals >= 3, "{number}");
+        let unix_s: f64 = number.parse().expect("a number");
+        let now_s = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .expect("after 1970")
+            .as_secs_f64();
+        assert!(
+            (now_s - unix_s).abs() < GENEROUS.as_secs_f64(),
+            "{unix_s} vs {now_s}"
+        );
+        // The 50 ms deadline is long gone; a camera that honoured it would have answered.
+        assert_eq!(
+            rx.recv_timeout(Duration::from_secs(1)),
+            Err(mpsc::RecvTimeoutError::Timeout)
+        );
+    }
+
+    #[test]
+    fn hang_line_has_the_message_and_milliseconds() {
+        assert_eq!(
+            hang_line(1_700_000_000.25),
+            "synthetic camera: hanging unix_s=1700000000.250000"
+        );
+    }
+}
