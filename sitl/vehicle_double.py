@@ -1391,7 +1391,7 @@ def parse_args(argv):
     p.add_argument("--position-noise-m", type=float, default=0.0,
                    help="standard deviation of the noise on LOCAL_POSITION_NED, metres (default 0)")
     p.add_argument("--home", default="-35.363261,149.165230,584",
-                   help="LAT,LON,ALT of home (default: SITL's CMAC)")
+                   help="LAT,LON,ALT of home (default: SITL's CMAC); write --home=LAT,... when LAT is negative")
     p.add_argument("--heading-deg", type=float, default=0.0, help="initial heading, degrees")
     p.add_argument("--gimbal-yaw-in-vehicle-flag", action="store_true",
                    help="also set YAW_IN_VEHICLE_FRAME in GIMBAL_DEVICE_ATTITUDE_STATUS (4.5.5 does not)")
