@@ -188,6 +188,10 @@ def reexec_in_netns(argv):
     cmd = ["unshare", "--net"]
     if os.geteuid() != 0:
         cmd.append("--map-root-user")  # an unprivileged user needs a user namespace as well
+    probe = subprocess.run(cmd + ["--", "sh", "-c", "ip link set lo up"], capture_output=True, text=True)
+    if probe.returncode != 0:  # no privileges or no user namespaces: a setup problem, not a result
+        log(f"--netns: {' '.join(cmd)} failed: {probe.stderr.strip()}")
+        return EXIT_SETUP
     cmd += ["--", "sh", "-c", 'ip link set lo up && exec "$0" "$@"',
             sys.executable, os.path.abspath(__file__), *argv]
     child = subprocess.Popen(cmd, env=dict(os.environ, **{NETNS_ENV: "1"}))
