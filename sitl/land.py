@@ -139,8 +139,8 @@ def parse_args(argv):
     p.add_argument("--tlog", metavar="FILE", help="the bridge's tlog (default: bridge.tlog in the output dir)")
     p.add_argument("--out", metavar="DIR", help="keep the logs here (default: a temp dir, removed)")
     p.add_argument("--params", action="append", default=None, metavar="FILE",
-                   help="parameter files checked against the autopilot and loaded into it (default: "
-                        "firmware-params/ardupilot-copter.parm, then sitl/ardupilot-sitl.parm; "
+                   help="parameter files checked against the autopilot and loaded into it, in order "
+                        "(repeatable; default: firmware-params/ardupilot-copter.parm, or "
                         "firmware-params/px4.params for PX4)")
     p.add_argument("--pilot-mode", metavar="MODE",
                    help="from the watcher link, switch to MODE (e.g. LOITER) mid-approach")
@@ -299,8 +299,7 @@ def read_params(path):
 def default_param_files(autopilot):
     if autopilot == "px4":
         return [os.path.join(REPO, "firmware-params", "px4.params")]
-    return [os.path.join(REPO, "firmware-params", "ardupilot-copter.parm"),
-            os.path.join(HERE, "ardupilot-sitl.parm")]
+    return [os.path.join(REPO, "firmware-params", "ardupilot-copter.parm")]
 
 
 # --- the watcher: a ground station on a link of its own ------------------------------------------
@@ -640,16 +639,10 @@ class Run:
     # --- starting --------------------------------------------------------------------------------
     def param_files(self):
         files = self.args.params if self.args.params is not None else default_param_files(self.args.autopilot)
-        present = []
         for path in files:
-            if os.path.isfile(path):
-                present.append(os.path.abspath(path))
-            elif self.args.params is not None:
-                raise SetupError(f"--params {path}: no such file")
-            else:
-                log(f"warning: {path} does not exist yet; not loaded or checked")
-                self.summary.setdefault("warnings", []).append(f"{path} missing: not loaded or checked")
-        return present
+            if not os.path.isfile(path):
+                raise SetupError(f"parameter file {path}: no such file")
+        return [os.path.abspath(path) for path in files]
 
     def start_autopilot(self, param_files):
         args = self.args

@@ -1097,7 +1097,8 @@ class VehicleDouble:
         if not self.precland.enabled:
             counts["ignored_not_enabled"] += 1
             return
-        if msg.frame not in (FRAME_BODY_FRD, FRAME_LOCAL_FRD):
+        frames = (FRAME_BODY_FRD,) if self.args.body_frd_only else (FRAME_BODY_FRD, FRAME_LOCAL_FRD)
+        if msg.frame not in frames:
             counts["dropped_frame"] += 1
             if not self.precland.wrong_frame_reported:
                 self.precland.wrong_frame_reported = True
@@ -1151,8 +1152,10 @@ class VehicleDouble:
         """Horizontal velocity and whether descent may continue, for LAND's final stage."""
         if self.precland.usable(now) and self.precland.target_ne is not None:
             tn, te = self.precland.target_ne
-            tn += self.params.get("PLND_LAND_OFS_X")
-            te += self.params.get("PLND_LAND_OFS_Y")
+            # PLND_LAND_OFS_X/Y are centimetres, forward/right of the camera: turned by the heading
+            ofs_n, ofs_e = body_to_ne(self.params.get("PLND_LAND_OFS_X") / 100.0,
+                                      self.params.get("PLND_LAND_OFS_Y") / 100.0, self.yaw)
+            tn, te = tn + ofs_n, te + ofs_e
             self.land_state["hold"] = (tn, te)
             vn, ve = self.hold_velocity((tn, te), PRECLAND_GAIN, PRECLAND_SPEED_MAX_MPS)
             xy_max = self.params.get("PLND_XY_DIST_MAX")
@@ -1395,6 +1398,8 @@ def parse_args(argv):
     p.add_argument("--heading-deg", type=float, default=0.0, help="initial heading, degrees")
     p.add_argument("--gimbal-yaw-in-vehicle-flag", action="store_true",
                    help="also set YAW_IN_VEHICLE_FRAME in GIMBAL_DEVICE_ATTITUDE_STATUS (4.5.5 does not)")
+    p.add_argument("--body-frd-only", action="store_true",
+                   help="accept LANDING_TARGET in BODY_FRD only (older AC_PrecLand), not LOCAL_FRD as well")
     p.add_argument("--log-json", metavar="FILE", help="at exit, write what the double saw to FILE")
     args = p.parse_args(argv)
     try:
