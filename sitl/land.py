@@ -81,6 +81,9 @@ LISTEN_WAIT_S = 60.0
 DOUBLE_START_WAIT_S = 15.0
 LINGER_AFTER_BRIDGE_S = 3.0  # the watcher keeps listening this long after the bridge exits
 BRIDGE_EXIT_GRACE_S = 20.0  # after the touchdown, the bridge has this long to exit on its own
+# A hung camera hangs the bridge's loop for good (its writer keeps the vehicle still): the harness
+# watches this long after the hang, then stops the bridge itself, as an operator would.
+HANG_OBSERVE_S = 4.0
 LINK_LOSS_EXIT_MAX_S = 10.0  # link-loss timeout (3 s, mavlink.md §1) plus margin
 PILOT_MODE_RETRY_S = 2.0
 GIMBAL_ZERO_COMMANDS_MAX = 3  # stop() sends rate 0 three times (mavlink.md §7.3)
@@ -136,6 +139,8 @@ def parse_args(argv):
     p.add_argument("--timeout", type=float, default=300.0, metavar="S")
     p.add_argument("--tolerance-m", type=float, default=0.10,
                    help="largest horizontal touchdown error that counts as on the pad (default 0.10)")
+    p.add_argument("--bridge-config", metavar="FILE",
+                   help="a settings file for the bridge (its --config: [loop], [mavlink] and [control] tables)")
     p.add_argument("--tlog", metavar="FILE", help="the bridge's tlog (default: bridge.tlog in the output dir)")
     p.add_argument("--out", metavar="DIR", help="keep the logs here (default: a temp dir, removed)")
     p.add_argument("--params", action="append", default=None, metavar="FILE",
@@ -760,6 +765,8 @@ class Run:
                "--marker", args.marker, "--seed", str(args.seed), "--tlog", self.tlog, "--json"]
         if args.hang_camera_after is not None:
             cmd += ["--synthetic-hang-after", f"{args.hang_camera_after:g}"]
+        if args.bridge_config:
+            cmd += ["--config", os.path.abspath(args.bridge_config)]
         env = dict(os.environ, NO_COLOR="1")  # plain stderr, so the hang line can be parsed
         self.summary["bridge_command"] = cmd
         self.bridge_started_at = time.time()
@@ -818,6 +825,11 @@ class Run:
                     log(f"bridge exited with {self.bridge.returncode}")
                 if time.monotonic() - bridge_exit_seen_at >= LINGER_AFTER_BRIDGE_S:
                     return
+            elif self.args.hang_camera_after is not None and self.hang_observed():
+                log("camera hung and observed: stopping the bridge, as an operator would")
+                self.summary["bridge_stopped_by_harness"] = True
+                self.procs.stop("bridge", self.bridge)
+                return
             elif w.touchdown is not None:
                 if touchdown_seen_at is None:
                     touchdown_seen_at = time.monotonic()
@@ -826,6 +838,11 @@ class Run:
                     self.summary["bridge_stopped_by_harness"] = True
                     self.procs.stop("bridge", self.bridge)
                     return
+
+    def hang_observed(self):
+        """True once the bridge's hang line is HANG_OBSERVE_S old."""
+        t_hang = hang_moment(self.files["bridge_stderr"])
+        return t_hang is not None and time.time() - t_hang >= HANG_OBSERVE_S
 
     # --- judging ---------------------------------------------------------------------------------
     def judge(self):
@@ -875,7 +892,10 @@ class Run:
             else:
                 checks["bridge_exit_soon_after_silence"] = False
         elif args.hang_camera_after is not None:
-            expected = BRIDGE_FAILURE
+            # The bridge cannot end a loop stuck in its camera: the harness stops it (SIGTERM,
+            # or SIGKILL if the hung loop never reaches the signal check).
+            expected = bridge_code if bridge_code in (128 + signal.SIGTERM, 128 + signal.SIGKILL) else 143
+            checks["bridge_stopped_by_harness"] = bool(s.get("bridge_stopped_by_harness"))
             t_hang = hang_moment(self.files["bridge_stderr"])
             checks["hang_line_in_bridge_stderr"] = t_hang is not None
             if t_hang is not None and records is not None:

@@ -7,7 +7,10 @@ use clap::{Args, Parser, Subcommand};
 use crate::fiducial;
 use crate::pose::ambiguity::AmbiguityRule;
 use crate::sim::link::LatencyProfile;
+use crate::sim::synthetic::SyntheticPad;
 use crate::vehicle;
+use crate::vehicle::mavlink::address::Address;
+use crate::vehicle::mavlink::autopilot::{Autopilot, GimbalProtocol};
 
 /// Finds a fiducial-marked landing pad, tracks it with a gimbal camera and lands on it.
 #[derive(Debug, Parser)]
@@ -116,6 +119,43 @@ pub struct FlyArgs {
     /// Print one JSON object with the outcome on stdout.
     #[arg(long)]
     pub json: bool,
+    /// The autopilot's address (`--backend mavlink`): udpin:IP:PORT, udpout:HOST:PORT,
+    /// tcpout:HOST:PORT, tcpin:IP:PORT or serial:DEVICE:BAUD.
+    #[arg(long, value_name = "ADDRESS", value_parser = parse_address)]
+    pub connect: Option<Address>,
+    /// The autopilot's firmware (`--backend mavlink`).
+    #[arg(long, value_enum, default_value_t = Autopilot::Ardupilot)]
+    pub autopilot: Autopilot,
+    /// How the gimbal's tilt is commanded (`--backend mavlink`).
+    #[arg(long, value_enum, default_value_t = GimbalProtocol::Auto)]
+    pub gimbal_protocol: GimbalProtocol,
+    /// Where frames come from besides the simulator's own camera: `synthetic` renders them
+    /// from the vehicle's reported pose (`--backend mavlink` against a SITL).
+    #[arg(long, value_enum)]
+    pub camera: Option<CameraChoice>,
+    /// The synthetic camera's pad in the autopilot's local frame: metres north and east of
+    /// home, and its top edge's direction in degrees clockwise from north.
+    #[arg(long, value_name = "NORTH,EAST,YAW", value_parser = SyntheticPad::parse, allow_hyphen_values = true)]
+    pub synthetic_pad: Option<SyntheticPad>,
+    /// Fault injection for tests: the synthetic camera hangs this many seconds after its
+    /// first frame, as a stuck camera driver would.
+    #[arg(long, value_name = "S")]
+    pub synthetic_hang_after: Option<f64>,
+    /// Record the whole MAVLink session, both directions, into this tlog (MAVProxy's and
+    /// QGroundControl's format).
+    #[arg(long, value_name = "FILE")]
+    pub tlog: Option<PathBuf>,
+}
+
+/// The cameras `--camera` names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraChoice {
+    /// Frames rendered from the vehicle's own telemetry (for autopilot SITL).
+    Synthetic,
+}
+
+fn parse_address(s: &str) -> Result<Address, String> {
+    Address::parse(s).map_err(|e| e.to_string())
 }
 
 /// Which systems an experiment flies.

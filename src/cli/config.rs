@@ -9,6 +9,7 @@ use serde::Deserialize;
 use crate::control::profile::ControlConfig;
 use crate::fiducial::Kind;
 use crate::runner::LoopConfig;
+use crate::vehicle::mavlink::config::MavlinkConfig;
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -17,15 +18,19 @@ struct FileConfig {
     control: ControlConfig,
     #[serde(default, rename = "loop")]
     timing: LoopConfig,
+    #[serde(default)]
+    mavlink: MavlinkConfig,
 }
 
-/// The validated settings: the controller's and the loop's.
+/// The validated settings: the controller's, the loop's and the MAVLink backend's.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Settings {
     /// The phase controller.
     pub control: ControlConfig,
     /// The loop's tick rate and stale-input rules.
     pub timing: LoopConfig,
+    /// The MAVLink backend's timeouts and retries.
+    pub mavlink: MavlinkConfig,
 }
 
 /// The landing-commit height for each marker, metres: as low as its pad stays detectable with
@@ -74,13 +79,18 @@ pub fn settings(
     if let Some(h) = commit_height_m {
         cfg.commit_height_m = h;
     }
-    if let Err(e) = cfg.validate().and_then(|()| parsed.timing.validate()) {
+    let checked = cfg
+        .validate()
+        .and_then(|()| parsed.timing.validate())
+        .and_then(|()| parsed.mavlink.validate());
+    if let Err(e) = checked {
         let where_ = file.map_or_else(|| "flags".to_string(), |p| p.display().to_string());
         return Err(super::UsageError(format!("{where_}: {e}")).into());
     }
     Ok(Settings {
         control: cfg,
         timing: parsed.timing,
+        mavlink: parsed.mavlink,
     })
 }
 

@@ -130,6 +130,13 @@ fn landing_args(args: &ExperimentArgs, kind: Kind, i: u32) -> FlyArgs {
         config: None,
         log: None,
         json: false,
+        connect: None,
+        autopilot: crate::vehicle::mavlink::autopilot::Autopilot::Ardupilot,
+        gimbal_protocol: crate::vehicle::mavlink::autopilot::GimbalProtocol::Auto,
+        camera: None,
+        synthetic_pad: None,
+        synthetic_hang_after: None,
+        tlog: None,
     }
 }
 

@@ -20,8 +20,10 @@ use crate::record::metrics::{PhaseDurations, RunSummary};
 use crate::record::{plots, FrameRecord};
 use crate::runner::{self, Hooks, Parts, RunConfig, StopReason};
 use crate::sim::scenario::Scenario;
+use crate::sim::synthetic::SyntheticOptions;
 use crate::sim::world::Wind;
-use crate::vehicle::{self, RigOptions};
+use crate::vehicle::mavlink::MavlinkOptions;
+use crate::vehicle::{self, BuildError, Kind, RigOptions};
 
 /// The outcome of one flight, as `--json` prints it.
 #[derive(Debug, Clone, Serialize)]
@@ -128,8 +130,16 @@ pub fn fly_recorded(
         .context("drawing the pad")?
         .markers()
         .to_vec();
-    let options = RigOptions { camera, scenario };
-    let mut rig = vehicle::build(args.backend, &options)?;
+    let options = RigOptions {
+        camera,
+        mavlink: mavlink_options(args, &settings)?,
+        synthetic: synthetic_options(args)?,
+        scenario,
+    };
+    let mut rig = vehicle::build(args.backend, &options).map_err(|e| match e {
+        BuildError::Usage(m) => anyhow::Error::new(super::UsageError(m)),
+        other => anyhow::Error::new(other),
+    })?;
     let mut detector = fiducial::build(args.marker, rig.source.camera(), &markers)
         .with_context(|| format!("building the {} detector", args.marker))?;
     let run_config = RunConfig {
@@ -204,6 +214,53 @@ pub fn fly_recorded(
         sim_speed: if wall_s > 0.0 { end_s / wall_s } else { 0.0 },
     };
     Ok((report, outcome.records))
+}
+
+/// The MAVLink link the flags describe; flags of a backend not chosen are refused, so a
+/// mistyped `--backend` never flies the simulator while the user thinks of a vehicle.
+fn mavlink_options(
+    args: &FlyArgs,
+    settings: &config::Settings,
+) -> anyhow::Result<Option<MavlinkOptions>> {
+    let usage = |m: &str| anyhow::Error::new(super::UsageError(m.to_string()));
+    match (args.backend, &args.connect) {
+        (Kind::Mavlink, None) => Err(usage("--backend mavlink needs --connect ADDRESS")),
+        (Kind::Mavlink, Some(address)) => Ok(Some(MavlinkOptions {
+            address: address.clone(),
+            autopilot: args.autopilot,
+            gimbal: args.gimbal_protocol,
+            config: settings.mavlink,
+            tlog: args.tlog.clone(),
+        })),
+        (Kind::Sim, Some(_)) => Err(usage("--connect is for --backend mavlink")),
+        (Kind::Sim, None) if args.tlog.is_some() => Err(usage(
+            "--tlog records a MAVLink session: it needs --backend mavlink",
+        )),
+        (Kind::Sim, None) => Ok(None),
+    }
+}
+
+/// The synthetic camera the flags describe.
+fn synthetic_options(
+    args: &FlyArgs,
+) -> anyhow::Result<Option<(crate::sim::synthetic::SyntheticPad, SyntheticOptions)>> {
+    let usage = |m: &str| anyhow::Error::new(super::UsageError(m.to_string()));
+    match (args.camera, args.synthetic_pad) {
+        (None, None) if args.synthetic_hang_after.is_none() => Ok(None),
+        (Some(_), Some(pad)) if args.backend == Kind::Mavlink => Ok(Some((
+            pad,
+            SyntheticOptions {
+                seed: args.seed,
+                hang_after_s: args.synthetic_hang_after,
+                ..SyntheticOptions::default()
+            },
+        ))),
+        (Some(_), Some(_)) => Err(usage(
+            "--camera synthetic renders from a real vehicle's telemetry: it needs --backend mavlink",
+        )),
+        (Some(_), None) => Err(usage("--camera synthetic needs --synthetic-pad NORTH,EAST,YAW")),
+        _ => Err(usage("--synthetic-pad and --synthetic-hang-after need --camera synthetic")),
+    }
 }
 
 /// Writes `frames.csv` and the figures of the paper into `dir`.

@@ -151,7 +151,10 @@ impl PhaseController {
         }
         match self.phase {
             Phase::Takeoff => {
-                if phase::takeoff_complete(input.state, cfg.takeoff_height_m, 0.05) {
+                // 8 %: an autopilot's takeoff counts as done at 92 % of its height (mavlink.md
+                // §5); waiting for more can wait forever on a vehicle that settles low.
+                let tolerance_m = 0.08 * cfg.takeoff_height_m;
+                if phase::takeoff_complete(input.state, cfg.takeoff_height_m, tolerance_m) {
                     self.enter(now, Phase::Search);
                 }
             }

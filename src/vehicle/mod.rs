@@ -8,6 +8,7 @@
 //! MAVLink autopilot sends attitude at 50 Hz or more) and every late refusal.
 
 pub mod mavlink;
+mod mavlink_rig;
 pub mod sim;
 
 use thiserror::Error;
@@ -16,6 +17,7 @@ use crate::camera::{CameraModel, FrameSource};
 use crate::clock::Clock;
 use crate::sim::devices::TruthSource;
 use crate::sim::scenario::Scenario;
+use crate::sim::synthetic::{SyntheticOptions, SyntheticPad};
 use crate::types::{Command, PadObservation, VehicleState};
 
 /// A drone we can command. Every method returns at once; a backend that needs a reader thread
@@ -136,6 +138,8 @@ pub enum VehicleError {
 pub enum Kind {
     /// The built-in simulator (the embedded default).
     Sim,
+    /// ArduPilot Copter or PX4 over MAVLink (`--connect`, `--autopilot`).
+    Mavlink,
 }
 
 impl Kind {
@@ -143,6 +147,7 @@ impl Kind {
     pub fn name(self) -> &'static str {
         match self {
             Kind::Sim => "sim",
+            Kind::Mavlink => "mavlink",
         }
     }
 }
@@ -164,8 +169,13 @@ pub struct Rig {
 pub struct RigOptions {
     /// The camera model (the calibration, or the simulated camera).
     pub camera: CameraModel,
-    /// The simulated world (`--backend sim`).
+    /// The simulated world (`--backend sim`); its marker and seed also serve the synthetic
+    /// camera.
     pub scenario: Scenario,
+    /// The autopilot link (`--backend mavlink`).
+    pub mavlink: Option<mavlink::MavlinkOptions>,
+    /// A camera rendering from the vehicle's own telemetry (`--camera synthetic`).
+    pub synthetic: Option<(SyntheticPad, SyntheticOptions)>,
 }
 
 /// Why a rig could not be built.
@@ -174,6 +184,12 @@ pub enum BuildError {
     /// The simulation's setup is invalid.
     #[error("building the simulation")]
     Sim(#[source] crate::sim::devices::SimError),
+    /// The autopilot could not be reached, is not set up for us, or is not ready.
+    #[error("MAVLink: {0}")]
+    Mavlink(String),
+    /// The flags do not make a rig (a backend without what it needs).
+    #[error("{0}")]
+    Usage(String),
 }
 
 /// Builds the rig of backend `kind`: the registry. A new backend is one module and one line.
@@ -183,5 +199,6 @@ pub enum BuildError {
 pub fn build(kind: Kind, options: &RigOptions) -> Result<Rig, BuildError> {
     match kind {
         Kind::Sim => sim::rig(options),
+        Kind::Mavlink => mavlink_rig::rig(options),
     }
 }

@@ -3,6 +3,8 @@
 mod cli;
 mod experiment;
 mod landing;
+mod mavlink_double;
+mod mavlink_link;
 mod mavlink_wire;
 mod pad;
 mod python;

@@ -68,3 +68,13 @@ pub fn sitl_script(script: &str, args: &[&std::ffi::OsStr]) -> String {
     );
     String::from_utf8(out.stdout).expect("utf-8 output")
 }
+
+/// Runs a script of sitl/ with the venv's python and returns its whole output, whatever its
+/// exit code (the harness's exit codes are part of what is tested).
+pub fn sitl_output(script: &str, args: &[&std::ffi::OsStr]) -> std::process::Output {
+    Command::new(python())
+        .arg(repo().join("sitl").join(script))
+        .args(args)
+        .output()
+        .expect("the venv's python runs")
+}

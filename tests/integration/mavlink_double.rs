@@ -1,0 +1,155 @@
+//! The whole bridge against the pymavlink vehicle double (sitl/vehicle_double.py), through the
+//! SITL harness (sitl/land.py): a landing on the virtual pad, a pilot's mode change, heartbeat
+//! loss, a refused arm and a hung camera. The double implements what the bridge relies on of
+//! ArduCopter 4.5, checked against a real SITL (docs/backends/mavlink-ardupilot.md); the bridge
+//! is the real binary and the bytes are real MAVLink over loopback TCP.
+
+use std::ffi::OsStr;
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use serde_json::Value;
+
+use crate::python::sitl_output;
+
+/// These flights run in real time: two at once on a two-core machine would starve each other's
+/// control loops, so they take turns.
+static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+struct Flight {
+    code: Option<i32>,
+    summary: Value,
+    stderr: String,
+    dir: PathBuf,
+}
+
+fn fly(name: &str, extra: &[&str]) -> Flight {
+    let _turn = ONE_FLIGHT_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("double-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("out dir");
+    let bridge = PathBuf::from(env!("CARGO_BIN_EXE_fiducial-lander"));
+    let mut args: Vec<&OsStr> = vec![
+        OsStr::new("--autopilot"),
+        OsStr::new("double"),
+        OsStr::new("--bridge"),
+        bridge.as_os_str(),
+        OsStr::new("--out"),
+        dir.as_os_str(),
+        OsStr::new("--timeout"),
+        OsStr::new("240"),
+    ];
+    args.extend(extra.iter().map(OsStr::new));
+    let out = sitl_output("land.py", &args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let summary = serde_json::from_str(stdout.trim())
+        .unwrap_or_else(|e| panic!("land.py printed no JSON summary ({e}): {stdout}\n{stderr}"));
+    Flight {
+        code: out.status.code(),
+        summary,
+        stderr,
+        dir,
+    }
+}
+
+/// A bridge settings file with `toml` in the flight's directory, for `--bridge-config`.
+fn bridge_config(name: &str, toml: &str) -> String {
+    let path = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("double-{name}.toml"));
+    std::fs::write(&path, toml).expect("write the bridge config");
+    path.display().to_string()
+}
+
+fn num(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} is not a number in {v}"))
+}
+
+#[test]
+fn the_harness_lands_on_the_virtual_pad_against_the_double() {
+    let f = fly("land", &[]);
+    let s = &f.summary;
+    assert_eq!(f.code, Some(0), "{s}\n{}", f.stderr);
+    assert_eq!(s["landed"], Value::Bool(true), "{s}");
+    assert!(num(s, "touchdown_error_m") <= 0.10, "{s}");
+    assert_eq!(s["bridge_exit_code"], 0, "{s}");
+    assert_eq!(s["bridge_report"]["stop"], "landed", "{s}");
+    // The session's tlog, read back by pymavlink: both directions, the streams we rely on.
+    let tlog = f.dir.join("bridge.tlog");
+    let out = sitl_output("check_tlog.py", &[tlog.as_os_str()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let counts: Value = serde_json::from_slice(&out.stdout).expect("check_tlog.py prints JSON");
+    let ours = |t: &str| counts["sent"][t].as_u64().unwrap_or(0);
+    let theirs = |t: &str| counts["received"][t].as_u64().unwrap_or(0);
+    assert!(
+        ours("HEARTBEAT") >= 5 && theirs("HEARTBEAT") >= 5,
+        "{counts}"
+    );
+    assert!(ours("SET_POSITION_TARGET_LOCAL_NED") >= 100, "{counts}");
+    assert!(ours("LANDING_TARGET") >= 20, "{counts}");
+    assert!(theirs("ATTITUDE") >= 100, "{counts}");
+}
+
+#[test]
+fn a_pilot_switching_to_loiter_mid_approach_ends_every_command() {
+    let f = fly(
+        "loiter",
+        &["--pilot-mode", "LOITER", "--pilot-mode-at-distance", "0.8"],
+    );
+    let s = &f.summary;
+    assert_eq!(s["bridge_exit_code"], 5, "{s}\n{}", f.stderr);
+    assert_eq!(s["setpoints_after_pilot_mode"], 0, "{s}");
+    // At most the one gimbal stop of mavlink.md §11.
+    assert!(
+        s["gimbal_commands_after_pilot_mode"].as_u64().unwrap_or(99) <= 1,
+        "{s}"
+    );
+    assert_eq!(f.code, Some(0), "{s}");
+}
+
+#[test]
+fn heartbeat_loss_stops_the_bridge_with_a_lost_link() {
+    // Telemetry may stay away longer than the heartbeat, so the backend's own 3 s heartbeat
+    // watchdog is what ends the run, not the loop's stale-telemetry rule.
+    let config = bridge_config("silent", "[loop]\ntelemetry_fail_s = 10.0\n");
+    let f = fly(
+        "silent",
+        &["--heartbeat-stop-after", "14", "--bridge-config", &config],
+    );
+    let s = &f.summary;
+    assert_eq!(s["bridge_exit_code"], 4, "{s}\n{}", f.stderr);
+    let bridge_log = std::fs::read_to_string(f.dir.join("bridge.stderr.log")).unwrap_or_default();
+    assert!(bridge_log.contains("no heartbeat"), "{bridge_log}");
+    assert_eq!(f.code, Some(0), "{s}");
+}
+
+#[test]
+fn a_refused_arm_is_an_error_with_the_autopilots_reason() {
+    let config = bridge_config("refuse-arm", "[mavlink]\nready_timeout_s = 5.0\n");
+    let f = fly("refuse-arm", &["--refuse-arm", "--bridge-config", &config]);
+    let s = &f.summary;
+    assert_eq!(s["bridge_exit_code"], 3, "{s}\n{}", f.stderr);
+    let bridge_log = std::fs::read_to_string(f.dir.join("bridge.stderr.log")).unwrap_or_default();
+    assert!(
+        bridge_log.contains("arming") && bridge_log.contains("PreArm"),
+        "{bridge_log}"
+    );
+    assert_eq!(f.code, Some(0), "{s}");
+}
+
+#[test]
+fn a_hung_camera_zeroes_the_velocity_within_0_3_s() {
+    let f = fly("hang", &["--hang-camera-after", "9"]);
+    let s = &f.summary;
+    let stall = num(s, "stall_to_zero_s");
+    assert!(stall <= 0.3, "zero velocity after {stall} s: {s}");
+    assert_eq!(s["all_later_setpoints_zero"], Value::Bool(true), "{s}");
+    assert_eq!(f.code, Some(0), "{s}\n{}", f.stderr);
+}
