@@ -2,7 +2,7 @@
 """A vehicle double of ArduCopter 4.5 for the bridge's MAVLink tests.
 
 This is a test double, not an autopilot. It speaks MAVLink like ArduCopter 4.5.5 SITL does and
-models only what the bridge relies on (docs: /work/shared/specs/mavlink.md, the "spec" below):
+models only what the bridge relies on (the project's MAVLink contract, mavlink.md, the "spec" below):
 
 - two TCP listeners, like SITL's SERIAL0 (the bridge; its first connection starts the simulation)
   and SERIAL1 (a watcher or GCS); each link has its own stream rates, and broadcast messages are
@@ -132,6 +132,8 @@ T_INT8, T_INT16, T_INT32, T_REAL32 = (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_P
                                       mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32)
 DEFAULT_PARAMS = {
     "SYSID_THISMAV": (1, T_INT16), "SYSID_MYGCS": (255, T_INT16),
+    # Only SITL builds have the SIM_ group; the bridge's synthetic camera checks for it.
+    "SIM_SPEEDUP": (1.0, T_REAL32),
     "FRAME_CLASS": (1, T_INT8), "FRAME_TYPE": (1, T_INT8),
     "ARMING_CHECK": (1, T_INT32), "DISARM_DELAY": (10, T_INT8),
     "FS_GCS_ENABLE": (0, T_INT8), "AHRS_EKF_TYPE": (3, T_INT8),
@@ -450,6 +452,9 @@ class VehicleDouble:
         self.args = args
         self.rng = random.Random(args.seed)
         self.params = Params()
+        if args.not_a_simulator:
+            # A real flight controller has no SIM_ parameters.
+            self.params.values = {k: v for k, v in self.params.values.items() if not k.startswith("SIM_")}
         for path in args.params:
             self.params.load(path)
         self.bridge = Link("bridge", args.port)
@@ -1391,6 +1396,8 @@ def parse_args(argv):
     p.add_argument("--heartbeat-stop-after", type=float, default=None, metavar="S",
                    help="stop all output S seconds after the bridge connects; the connection stays open")
     p.add_argument("--seed", type=int, default=0, help="seed of the double's randomness (position noise)")
+    p.add_argument("--not-a-simulator", action="store_true",
+                   help="hide the SIM_ parameters, as a real flight controller has none")
     p.add_argument("--position-noise-m", type=float, default=0.0,
                    help="standard deviation of the noise on LOCAL_POSITION_NED, metres (default 0)")
     p.add_argument("--home", default="-35.363261,149.165230,584",

@@ -34,12 +34,12 @@ pub struct FlyReport {
     pub marker: &'static str,
     /// The seed.
     pub seed: u64,
-    /// The latency profile.
-    pub latency: &'static str,
-    /// The pad's yaw, degrees.
-    pub pad_yaw_deg: f64,
-    /// The start distance, metres.
-    pub start_distance_m: f64,
+    /// The simulated link's latency profile; `None` (null) off the simulator.
+    pub latency: Option<&'static str>,
+    /// The simulated pad's yaw, degrees; `None` off the simulator.
+    pub pad_yaw_deg: Option<f64>,
+    /// The simulated start distance, metres; `None` off the simulator.
+    pub start_distance_m: Option<f64>,
     /// Touched down (anywhere).
     pub landed: bool,
     /// Touched down with the whole footprint on the pad (method.md §3).
@@ -72,8 +72,8 @@ pub struct FlyReport {
     pub detect_ms_median: Option<f64>,
     /// Median capture-to-command latency, seconds; `None` without frames.
     pub latency_s_median: Option<f64>,
-    /// Simulated seconds per wall-clock second.
-    pub sim_speed: f64,
+    /// Simulated seconds per wall-clock second; `None` off the simulator.
+    pub sim_speed: Option<f64>,
 }
 
 /// The scenario the flags describe.
@@ -189,13 +189,14 @@ pub fn fly_recorded(
     let touchdown = rig.truth.as_ref().and_then(|t| t.touchdown());
     let summary = RunSummary::from_records(&outcome.records);
     let end_s = outcome.end_time.as_secs_f64();
+    let simulated = args.backend == Kind::Sim;
     let report = FlyReport {
         backend: args.backend.name(),
         marker: args.marker.name(),
         seed: args.seed,
-        latency: args.latency.name(),
-        pad_yaw_deg: args.pad_yaw_deg,
-        start_distance_m: args.start_distance_m,
+        latency: simulated.then(|| args.latency.name()),
+        pad_yaw_deg: simulated.then_some(args.pad_yaw_deg),
+        start_distance_m: simulated.then_some(args.start_distance_m),
         landed: touchdown.is_some(),
         on_pad: touchdown.is_some_and(|t| t.on_pad),
         touchdown_error_m: touchdown.map(|t| t.error_m),
@@ -211,7 +212,7 @@ pub fn fly_recorded(
         discontinuity_rate: summary.discontinuity_rate,
         detect_ms_median: summary.detect_ms_median,
         latency_s_median: summary.latency_s_median,
-        sim_speed: if wall_s > 0.0 { end_s / wall_s } else { 0.0 },
+        sim_speed: (simulated && wall_s > 0.0).then(|| end_s / wall_s),
     };
     Ok((report, outcome.records))
 }
@@ -231,6 +232,7 @@ fn mavlink_options(
             gimbal: args.gimbal_protocol,
             config: settings.mavlink,
             tlog: args.tlog.clone(),
+            simulator_only: args.camera.is_some(),
         })),
         (Kind::Sim, Some(_)) => Err(usage("--connect is for --backend mavlink")),
         (Kind::Sim, None) if args.tlog.is_some() => Err(usage(

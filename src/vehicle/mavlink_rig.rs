@@ -28,8 +28,11 @@ pub fn rig(options: &RigOptions) -> Result<Rig, BuildError> {
                 .into(),
         ));
     };
+    let vehicle =
+        MavlinkVehicle::connect(link, MonotonicClock::start()).map_err(BuildError::Mavlink)?;
+    // Run time 0 is the start of the flight, after the wait for the autopilot.
     let clock = MonotonicClock::start();
-    let vehicle = MavlinkVehicle::connect(link, clock).map_err(BuildError::Mavlink)?;
+    vehicle.restart_clock(clock);
     let landed = Arc::new(Mutex::new(false));
     let camera = SyntheticCamera::new(
         options.camera.clone(),

@@ -130,7 +130,7 @@ fn assert_nine_of_ten(reports: &[FlyReport]) {
         .iter()
         .map(|r| {
             format!(
-                "seed {} yaw {}: on_pad {} err {:?} end {}",
+                "seed {} yaw {:?}: on_pad {} err {:?} end {}",
                 r.seed, r.pad_yaw_deg, r.on_pad, r.touchdown_error_m, r.final_phase
             )
         })

@@ -153,3 +153,52 @@ fn a_hung_camera_zeroes_the_velocity_within_0_3_s() {
     assert_eq!(s["all_later_setpoints_zero"], Value::Bool(true), "{s}");
     assert_eq!(f.code, Some(0), "{s}\n{}", f.stderr);
 }
+
+#[test]
+fn the_synthetic_camera_is_refused_on_an_autopilot_that_is_not_a_simulator() {
+    // The double without its SIM_ parameters stands for a real flight controller: flying it
+    // towards a pad that exists only in the renderer must be refused before anything arms.
+    let _turn = ONE_FLIGHT_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let python = crate::python::python();
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut child = std::process::Command::new(python)
+        .arg(repo.join("sitl/vehicle_double.py"))
+        .arg("--params")
+        .arg(repo.join("firmware-params/ardupilot-copter.parm"))
+        .args([
+            "--port",
+            "0",
+            "--watch-port",
+            "0",
+            "--not-a-simulator",
+            "--ready-after",
+            "0.5",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("the double starts");
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().expect("stdout")),
+        &mut line,
+    )
+    .expect("the double prints its ports");
+    let ports: Value = serde_json::from_str(&line).expect("JSON");
+    let address = format!("tcpout:127.0.0.1:{}", ports["port"]);
+    let out = crate::binary()
+        .args(["fly", "--backend", "mavlink", "--connect", &address])
+        .args(["--camera", "synthetic", "--synthetic-pad", "2,1.5,30"])
+        .output()
+        .expect("runs");
+    let _ = child.kill();
+    let _ = child.wait();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(
+        err.contains("not a simulator") && err.contains("SIM_SPEEDUP"),
+        "{err}"
+    );
+    assert!(!err.contains("Arming"), "{err}");
+}

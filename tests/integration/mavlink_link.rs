@@ -156,3 +156,38 @@ fn tempdir(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&dir).expect("temp dir");
     dir
 }
+
+#[test]
+fn a_serial_port_that_vanishes_is_a_lost_link_naming_the_device() {
+    use std::io::BufRead;
+    let python = crate::python::python();
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sitl/pty_serial_peer.py");
+    let mut peer = std::process::Command::new(python)
+        .arg(script)
+        .args(["--vanish-after", "2"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("the pty peer starts");
+    let mut line = String::new();
+    std::io::BufReader::new(peer.stdout.take().expect("stdout"))
+        .read_line(&mut line)
+        .expect("the pty peer names its device");
+    let device: serde_json::Value = serde_json::from_str(&line).expect("JSON");
+    let address = format!(
+        "serial:{}:57600",
+        device["device"].as_str().expect("a path")
+    );
+    let started = Instant::now();
+    let out = fly_mavlink(&["--connect", &address]);
+    let _ = peer.wait();
+    assert_eq!(out.status.code(), Some(4), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("link to the autopilot is gone") && err.contains(&address),
+        "{err}"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(30),
+        "gave up in time"
+    );
+}

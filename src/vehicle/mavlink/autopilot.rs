@@ -146,9 +146,20 @@ pub enum GimbalProtocol {
     ManagerAttitude,
     /// MAV_CMD_DO_MOUNT_CONTROL angles, the rate integrated here: any gimbal that takes angles.
     MountControl,
+    /// The old MOUNT_CONTROL message (centidegrees), the rate integrated here: ArduPilot builds
+    /// with it compiled in.
+    MountMessage,
 }
 
 impl GimbalProtocol {
+    /// True for the forms that take angles only: the backend integrates the rate (§7.3).
+    pub fn takes_angles(self) -> bool {
+        matches!(
+            self,
+            GimbalProtocol::MountControl | GimbalProtocol::MountMessage
+        )
+    }
+
     /// The concrete protocol for `autopilot` at `version` (AUTOPILOT_VERSION's
     /// flight_sw_version, `None` when it did not answer: the newest is assumed).
     pub fn resolve(self, autopilot: Autopilot, version: Option<u32>) -> GimbalProtocol {
@@ -172,6 +183,7 @@ impl GimbalProtocol {
             GimbalProtocol::ManagerCommand => "manager-command",
             GimbalProtocol::ManagerAttitude => "manager-attitude",
             GimbalProtocol::MountControl => "mount-control",
+            GimbalProtocol::MountMessage => "mount-message",
         }
     }
 }

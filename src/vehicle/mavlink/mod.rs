@@ -56,6 +56,9 @@ pub struct MavlinkOptions {
     pub config: MavlinkConfig,
     /// Record the session into this tlog.
     pub tlog: Option<PathBuf>,
+    /// Refuse an autopilot that is not a simulator (the synthetic camera's pad exists only in
+    /// the renderer: a real vehicle would fly towards nothing).
+    pub simulator_only: bool,
 }
 
 /// An autopilot over MAVLink.
@@ -96,6 +99,16 @@ impl MavlinkVehicle {
             started: false,
             committed: false,
         })
+    }
+
+    /// Stamps telemetry on `clock` from now on, forgetting what came before: the run's clock
+    /// starts when the flight does, not when the autopilot was first waited for.
+    pub fn restart_clock(&self, clock: MonotonicClock) {
+        let mut s = lock(&self.ctx.shared);
+        s.clock = clock;
+        s.samples.clear();
+        s.history.clear();
+        s.pose = None;
     }
 
     /// The newest camera pose the telemetry gives, for a synthetic camera.
@@ -184,7 +197,11 @@ async fn open(
         config,
         autopilot: options.autopilot,
     };
-    let version = sequences::start(&ctx).await?;
+    let named = |e: String| format!("{address}: {e}");
+    let version = sequences::start(&ctx).await.map_err(named)?;
+    if options.simulator_only {
+        sequences::require_simulator(&ctx).await.map_err(named)?;
+    }
     let protocol = options.gimbal.resolve(options.autopilot, version);
     let limits = pitch_limits(&ctx).await;
     info!(
@@ -217,6 +234,7 @@ impl Vehicle for MavlinkVehicle {
 
     fn poll(&mut self, inbox: &mut Inbox) -> Result<(), VehicleError> {
         let mut s = lock(&self.ctx.shared);
+        s.runner_attached = true;
         inbox.states.append(&mut s.samples);
         inbox.events.append(&mut s.events);
         Ok(())

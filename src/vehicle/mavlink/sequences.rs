@@ -58,6 +58,15 @@ impl Ctx {
         let _ = self.out.send(Out::Message(msg));
     }
 
+    /// `Err` with the reason once the link is gone: a sequence stops at once, not after its
+    /// timeouts.
+    pub fn alive(&self) -> Result<(), String> {
+        match &lock(&self.shared).link_error {
+            Some(e) => Err(format!("the link to the autopilot is gone ({e})")),
+            None => Ok(()),
+        }
+    }
+
     fn refusal(&self, what: &'static str, why: String) -> Refusal {
         let text = lock(&self.shared).tele.last_text.clone();
         let reason = match text {
@@ -78,6 +87,7 @@ impl Ctx {
         let mut replies = self.replies.subscribe();
         let wait = Duration::from_secs_f64(self.config.ack_timeout_s);
         for confirmation in 0..=self.config.ack_retries {
+            self.alive().map_err(|e| Refusal { what, reason: e })?;
             let mut msg = command_long(self.target, cmd, p);
             if let MavMessage::COMMAND_LONG(c) = &mut msg {
                 c.confirmation = confirmation;
@@ -110,8 +120,14 @@ impl Ctx {
     async fn until(&self, within: Duration, done: impl Fn(&Shared) -> bool) -> bool {
         let end = Instant::now() + within;
         loop {
-            if done(&lock(&self.shared)) {
-                return true;
+            {
+                let s = lock(&self.shared);
+                if done(&s) {
+                    return true;
+                }
+                if s.link_error.is_some() {
+                    return false;
+                }
             }
             if Instant::now() >= end {
                 return false;
@@ -199,6 +215,7 @@ impl Ctx {
     pub async fn read_param(&self, name: &str) -> Option<f64> {
         let mut replies = self.replies.subscribe();
         for _ in 0..3 {
+            self.alive().ok()?;
             self.send(MavMessage::PARAM_REQUEST_READ(
                 dialect::PARAM_REQUEST_READ_DATA {
                     param_index: -1,
@@ -265,6 +282,7 @@ fn required(autopilot: Autopilot) -> Vec<Required> {
 /// A required parameter is wrong (all differences listed), or the vehicle is not ready in time.
 pub async fn start(ctx: &Ctx) -> Result<Option<u32>, String> {
     let version = request_version(ctx).await;
+    ctx.alive()?;
     for (id, hz) in STREAMS {
         let p = [id as f32, (1e6 / hz) as f32, 0.0, 0.0, 0.0, 0.0, 0.0];
         if let Err(r) = ctx
@@ -274,8 +292,14 @@ pub async fn start(ctx: &Ctx) -> Result<Option<u32>, String> {
             warn!(message_id = id, reason = %r.reason, "stream request refused");
         }
     }
-    check_params(ctx).await?;
-    wait_ready(ctx).await?;
+    ctx.alive()?;
+    // A dead link explains a failed step better than the step's own timeout does.
+    let checked = check_params(ctx).await;
+    ctx.alive()?;
+    checked?;
+    let ready = wait_ready(ctx).await;
+    ctx.alive()?;
+    ready?;
     let gimbal = [
         f32::from(ctx.target.system),
         191.0,
@@ -302,6 +326,33 @@ pub async fn start(ctx: &Ctx) -> Result<Option<u32>, String> {
         }
     }
     Ok(version)
+}
+
+/// Parameters only a simulator has: ArduPilot SITL's `SIM_SPEEDUP`; PX4's SIH model
+/// (`SIH_MASS`) or its Gazebo bridge (`SIM_GZ_EN`).
+fn simulator_params(autopilot: Autopilot) -> &'static [&'static str] {
+    match autopilot {
+        Autopilot::Ardupilot => &["SIM_SPEEDUP"],
+        Autopilot::Px4 => &["SIH_MASS", "SIM_GZ_EN"],
+    }
+}
+
+/// Refuses an autopilot that is not a simulator.
+///
+/// # Errors
+/// None of the simulator's parameters exists.
+pub async fn require_simulator(ctx: &Ctx) -> Result<(), String> {
+    let names = simulator_params(ctx.autopilot);
+    for name in names {
+        if ctx.read_param(name).await.is_some() {
+            return Ok(());
+        }
+    }
+    Err(format!(
+        "refused: this autopilot is not a simulator (it has no {} parameter), and the synthetic \
+         camera's pad exists only in the renderer; a real vehicle needs a real camera",
+        names.join(" or ")
+    ))
 }
 
 async fn request_version(ctx: &Ctx) -> Option<u32> {

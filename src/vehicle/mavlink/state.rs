@@ -152,6 +152,11 @@ pub struct Shared {
     pub implausible: u64,
     /// The LANDING_TARGET stream.
     pub targets: TargetStream,
+    /// The runner polls: texts go to it as notices (before, while connecting, they are logged
+    /// here as they come).
+    pub runner_attached: bool,
+    /// Why the link is gone, once it is.
+    pub link_error: Option<String>,
 }
 
 impl Shared {
@@ -176,6 +181,8 @@ impl Shared {
             pose: None,
             implausible: 0,
             targets: TargetStream::default(),
+            runner_attached: false,
+            link_error: None,
         }
     }
 
@@ -191,6 +198,9 @@ impl Shared {
 
     /// Control is gone: stop streaming and tell the runner why.
     pub fn lose_control(&mut self, event: VehicleEvent) {
+        if let VehicleEvent::LinkLost { reason } = &event {
+            self.link_error.get_or_insert_with(|| reason.clone());
+        }
         if self.flow == Flow::Lost {
             return;
         }
@@ -278,6 +288,10 @@ impl Shared {
             gimbal_tilt_rad: level_from_cam.map(|_| gimbal_pitch(self.tele.gimbal.as_ref())),
             level_from_cam,
         };
+        if !self.runner_attached {
+            // Nobody polls yet (connecting): only the newest sample matters.
+            self.samples.clear();
+        }
         if self.samples.len() < 4096 {
             self.samples.push(sample);
         }

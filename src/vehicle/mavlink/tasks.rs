@@ -187,8 +187,12 @@ fn handle(
             if (t.severity as u8) <= 3 {
                 warn!(%text, "autopilot reports an error");
             }
-            s.tele.last_text = Some(text.clone());
-            s.events.push(VehicleEvent::Notice(text));
+            if s.runner_attached {
+                s.events.push(VehicleEvent::Notice(text.clone()));
+            } else {
+                info!(%text, "autopilot says");
+            }
+            s.tele.last_text = Some(text);
         }
         MavMessage::COMMAND_ACK(a) => {
             let _ = replies.send(Reply::Ack {
@@ -416,7 +420,7 @@ impl GimbalDriver {
         }
         self.was_on = true;
         let rate = if rate_dps.is_finite() { rate_dps } else { 0.0 };
-        if s.gimbal.protocol == GimbalProtocol::MountControl {
+        if s.gimbal.protocol.takes_angles() {
             let (lo, hi) = s.gimbal.pitch_limits_deg;
             let measured = s.tele.gimbal.as_ref().map(measured_pitch_deg);
             let angle = self.angle_deg.or(measured).unwrap_or(0.0);
@@ -450,6 +454,20 @@ impl GimbalDriver {
                 let mount = MavCmd::MAV_CMD_DO_MOUNT_CONTROL;
                 command_long(t, mount, [angle, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0])
             }
+            GimbalProtocol::MountMessage => {
+                let cdeg = (self.angle_deg.unwrap_or(0.0) * 100.0).round() as i32;
+                // Deprecated like the command, for the builds that still accept only it.
+                #[allow(deprecated)]
+                let msg = MavMessage::MOUNT_CONTROL(dialect::MOUNT_CONTROL_DATA {
+                    input_a: cdeg,
+                    input_b: 0,
+                    input_c: 0,
+                    target_system: t.system,
+                    target_component: t.component,
+                    save_position: 0,
+                });
+                msg
+            }
         }
     }
 }
@@ -475,4 +493,83 @@ pub fn command_long(target: Target, command: MavCmd, p: [f32; 7]) -> MavMessage 
         target_component: target.component,
         confirmation: 0,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::MonotonicClock;
+    use crate::vehicle::mavlink::autopilot::Autopilot;
+    use crate::vehicle::mavlink::state::GimbalSetup;
+
+    fn driver_and_state(protocol: GimbalProtocol) -> (GimbalDriver, Shared) {
+        let config = WriterConfig {
+            target: Target {
+                system: 1,
+                component: 1,
+            },
+            command_stale: Duration::from_millis(250),
+            heartbeat_timeout: Duration::from_secs(3),
+        };
+        let mut s = Shared::new(Autopilot::Ardupilot, MonotonicClock::start());
+        s.gimbal = GimbalSetup {
+            protocol,
+            pitch_limits_deg: (-90.0, 20.0),
+        };
+        s.gimbal_on = true;
+        s.flow = Flow::Flying;
+        (GimbalDriver::new(config), s)
+    }
+
+    #[test]
+    fn the_command_forms_carry_degrees_and_the_angle_forms_integrate_the_rate() {
+        let (mut g, mut s) = driver_and_state(GimbalProtocol::ManagerCommand);
+        let Some(MavMessage::COMMAND_LONG(c)) = g.step(&mut s, -20.0) else {
+            panic!("a command")
+        };
+        assert_eq!(c.command, MavCmd::MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW);
+        assert!(c.param1.is_nan() && c.param2.is_nan());
+        assert_eq!(c.param3, -20.0, "deg/s on ArduPilot 4.3/4.4");
+
+        let (mut g, mut s) = driver_and_state(GimbalProtocol::MountControl);
+        for _ in 0..20 {
+            g.step(&mut s, -20.0); // one second at -20 deg/s
+        }
+        let Some(MavMessage::COMMAND_LONG(c)) = g.step(&mut s, 0.0) else {
+            panic!("a command")
+        };
+        assert!((c.param1 + 20.0).abs() < 1e-3, "{}", c.param1);
+        assert_eq!(
+            (c.param3, c.param7),
+            (0.0, 2.0),
+            "no yaw, MAVLink targeting"
+        );
+        for _ in 0..200 {
+            g.step(&mut s, -20.0);
+        }
+        assert_eq!(g.angle_deg, Some(-90.0), "clamped to the mount's limit");
+
+        let (mut g, mut s) = driver_and_state(GimbalProtocol::MountMessage);
+        g.step(&mut s, 10.0);
+        let Some(MavMessage::MOUNT_CONTROL(m)) = g.step(&mut s, 10.0) else {
+            panic!("MOUNT_CONTROL")
+        };
+        assert_eq!(
+            m.input_a, 100,
+            "1 deg after 0.1 s at 10 deg/s, in centidegrees"
+        );
+    }
+
+    #[test]
+    fn a_lost_vehicle_gets_one_gimbal_stop_and_then_nothing() {
+        let (mut g, mut s) = driver_and_state(GimbalProtocol::Pitchyaw);
+        assert!(g.step(&mut s, 5.0).is_some());
+        s.flow = Flow::Lost;
+        let Some(MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(m)) = g.step(&mut s, 5.0) else {
+            panic!("one stop")
+        };
+        assert_eq!(m.pitch_rate, 0.0);
+        assert!(g.step(&mut s, 5.0).is_none());
+        assert!(g.stop_message(&s).is_none());
+    }
 }
