@@ -65,6 +65,9 @@ fn pymavlink_reads_what_the_bridge_sends() {
         wire::gimbal_rate_px4(AUTOPILOT, -0.25),
         wire::landing_target_ardupilot(1_500_000, &target),
         wire::landing_target_px4(2_000_000, [10.0, 21.0, 0.0]),
+        wire::gimbal_rate_command(AUTOPILOT, -12.5),
+        wire::mount_angle_command(AUTOPILOT, -45.0),
+        wire::mount_angle_message(AUTOPILOT, -30.25),
     ];
     let frames: Vec<Vec<u8>> = messages
         .iter()
@@ -145,4 +148,25 @@ fn pymavlink_reads_what_the_bridge_sends() {
         assert_eq!(t["type"], 2, "VISION_FIDUCIAL");
         assert_eq!(t["q"], serde_json::json!([1.0, 0.0, 0.0, 0.0]));
     }
+
+    // The command forms: ArduPilot 4.3/4.4's rate command in deg/s, the angle fallbacks.
+    let commands = &by_type["COMMAND_LONG"];
+    let (rate, mount) = (commands[0], commands[1]);
+    assert_eq!(rate["command"], 1000, "MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW");
+    assert_eq!(
+        (rate["param1"].as_str(), rate["param2"].as_str()),
+        (Some("NaN"), Some("NaN"))
+    );
+    close(rate, "param3", -12.5);
+    close(rate, "param4", 0.0);
+    assert_eq!(mount["command"], 205, "MAV_CMD_DO_MOUNT_CONTROL");
+    close(mount, "param1", -45.0);
+    close(mount, "param3", 0.0);
+    close(mount, "param7", 2.0);
+    let old = by_type["MOUNT_CONTROL"][0];
+    assert_eq!(old["input_a"], -3025, "centidegrees");
+    assert_eq!(
+        (old["input_b"].as_i64(), old["input_c"].as_i64()),
+        (Some(0), Some(0))
+    );
 }

@@ -13,8 +13,8 @@ use tracing::{info, warn};
 use super::autopilot::{Autopilot, Mode};
 use super::config::MavlinkConfig;
 use super::state::{Flow, Shared};
-use super::tasks::{command_long, lock, Out, Reply};
-use super::wire::Target;
+use super::tasks::{lock, Out, Reply};
+use super::wire::{command_long, Target};
 
 /// Streams requested after connecting (mavlink.md §2): message id and rate.
 const STREAMS: [(u32, f64); 7] = [

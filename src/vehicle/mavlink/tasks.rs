@@ -6,9 +6,7 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use mavlink::dialects::ardupilotmega::{
-    self as dialect, GimbalDeviceFlags, MavCmd, MavMessage, MavModeFlag, MavResult,
-};
+use mavlink::dialects::ardupilotmega::{GimbalDeviceFlags, MavMessage, MavModeFlag, MavResult};
 use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::time::MissedTickBehavior;
 use tracing::{debug, info, warn};
@@ -441,32 +439,12 @@ impl GimbalDriver {
         match protocol {
             GimbalProtocol::Pitchyaw | GimbalProtocol::Auto => wire::gimbal_rate_ardupilot(t, rad),
             GimbalProtocol::ManagerAttitude => wire::gimbal_rate_px4(t, rad),
-            GimbalProtocol::ManagerCommand => command_long(
-                t,
-                MavCmd::MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
-                [f32::NAN, f32::NAN, rate_dps as f32, 0.0, 0.0, 0.0, 0.0],
-            ),
+            GimbalProtocol::ManagerCommand => wire::gimbal_rate_command(t, rate_dps as f32),
             GimbalProtocol::MountControl => {
-                let angle = self.angle_deg.unwrap_or(0.0) as f32;
-                // Deprecated in the XML, but the angle-only fallback that every ArduPilot
-                // mount accepts (mavlink.md §7.1).
-                #[allow(deprecated)]
-                let mount = MavCmd::MAV_CMD_DO_MOUNT_CONTROL;
-                command_long(t, mount, [angle, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0])
+                wire::mount_angle_command(t, self.angle_deg.unwrap_or(0.0) as f32)
             }
             GimbalProtocol::MountMessage => {
-                let cdeg = (self.angle_deg.unwrap_or(0.0) * 100.0).round() as i32;
-                // Deprecated like the command, for the builds that still accept only it.
-                #[allow(deprecated)]
-                let msg = MavMessage::MOUNT_CONTROL(dialect::MOUNT_CONTROL_DATA {
-                    input_a: cdeg,
-                    input_b: 0,
-                    input_c: 0,
-                    target_system: t.system,
-                    target_component: t.component,
-                    save_position: 0,
-                });
-                msg
+                wire::mount_angle_message(t, self.angle_deg.unwrap_or(0.0) as f32)
             }
         }
     }
@@ -478,29 +456,13 @@ fn measured_pitch_deg(g: &GimbalAttitude) -> f64 {
     q.euler_angles().1.to_degrees()
 }
 
-/// A COMMAND_LONG to the autopilot (first transmission).
-pub fn command_long(target: Target, command: MavCmd, p: [f32; 7]) -> MavMessage {
-    MavMessage::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
-        param1: p[0],
-        param2: p[1],
-        param3: p[2],
-        param4: p[3],
-        param5: p[4],
-        param6: p[5],
-        param7: p[6],
-        command,
-        target_system: target.system,
-        target_component: target.component,
-        confirmation: 0,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::clock::MonotonicClock;
     use crate::vehicle::mavlink::autopilot::Autopilot;
     use crate::vehicle::mavlink::state::GimbalSetup;
+    use mavlink::dialects::ardupilotmega::MavCmd;
 
     fn driver_and_state(protocol: GimbalProtocol) -> (GimbalDriver, Shared) {
         let config = WriterConfig {

@@ -9,7 +9,7 @@ use mavlink::dialects::ardupilotmega as dialect;
 use mavlink::MavHeader;
 
 use dialect::{
-    GimbalManagerFlags, LandingTargetType, MavAutopilot, MavBool, MavFrame, MavMessage,
+    GimbalManagerFlags, LandingTargetType, MavAutopilot, MavBool, MavCmd, MavFrame, MavMessage,
     MavModeFlag, MavState, MavType, PositionTargetTypemask,
 };
 
@@ -91,6 +91,60 @@ pub fn gimbal_rate_px4(target: Target, pitch_rate_rad_s: f32) -> MavMessage {
         target_system: target.system,
         target_component: target.component,
         gimbal_device_id: 0,
+    })
+}
+
+/// The gimbal's tilt rate for ArduPilot 4.3 and 4.4: MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW with
+/// the angles NaN and the rates in **deg/s** (mavlink.md §7.1), + up.
+pub fn gimbal_rate_command(target: Target, pitch_rate_deg_s: f32) -> MavMessage {
+    let rate = finite_or_zero(pitch_rate_deg_s);
+    command_long(
+        target,
+        MavCmd::MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
+        [f32::NAN, f32::NAN, rate, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+/// The angle-only fallback: MAV_CMD_DO_MOUNT_CONTROL, pitch in degrees (+ up), roll and yaw 0
+/// (a yaw would turn a Copter without a pan axis), mode 2, MAVLink targeting (§7.1).
+pub fn mount_angle_command(target: Target, pitch_deg: f32) -> MavMessage {
+    // Deprecated in the XML, but the angle form every ArduPilot mount accepts.
+    #[allow(deprecated)]
+    let mount = MavCmd::MAV_CMD_DO_MOUNT_CONTROL;
+    let pitch = finite_or_zero(pitch_deg);
+    command_long(target, mount, [pitch, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0])
+}
+
+/// The old MOUNT_CONTROL message (pitch in centidegrees), for builds that take only it.
+pub fn mount_angle_message(target: Target, pitch_deg: f32) -> MavMessage {
+    // Deprecated like the command, for the builds that still accept only it.
+    #[allow(deprecated)]
+    let msg = MavMessage::MOUNT_CONTROL(dialect::MOUNT_CONTROL_DATA {
+        input_a: (finite_or_zero(pitch_deg) * 100.0).round() as i32,
+        input_b: 0,
+        input_c: 0,
+        target_system: target.system,
+        target_component: target.component,
+        save_position: 0,
+    });
+    msg
+}
+
+/// A COMMAND_LONG to the autopilot, first transmission (the sequences count resends in
+/// `confirmation`).
+pub fn command_long(target: Target, command: MavCmd, p: [f32; 7]) -> MavMessage {
+    MavMessage::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system: target.system,
+        target_component: target.component,
+        confirmation: 0,
     })
 }
 
