@@ -420,7 +420,7 @@ mod tests {
             } else {
                 1.2
             };
-            let yaw = (0.3 - 0.1 * (t - 15.0)).max(0.0).min(0.3);
+            let yaw = (0.3 - 0.1 * (t - 15.0)).clamp(0.0, 0.3);
             (Some(pad(Vector3::new(0.0, planar, -height), yaw, t)), s)
         };
         let (c, out) = fly(script, 30.0);

@@ -153,50 +153,6 @@ impl Default for ControlConfig {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use proptest::prelude::*;
-
-    proptest! {
-        #[test]
-        fn clamped_commands_respect_every_limit(f in -1e3f64..1e3, r in -1e3f64..1e3, u in -1e3f64..1e3,
-                                                y in -1e3f64..1e3, g in -1e3f64..1e3, climb: bool) {
-            let l = Limits::default();
-            let c = l.clamp(&Command { forward_mps: f, right_mps: r, up_mps: u, yaw_rate_dps: y, gimbal_tilt_rate_dps: g }, climb);
-            prop_assert!(c.forward_mps.abs() <= l.forward_mps + 1e-12);
-            prop_assert!(c.right_mps.abs() <= l.right_mps + 1e-12);
-            let top = if climb { l.recovery_climb_mps } else { 0.0 };
-            prop_assert!(c.up_mps >= -l.descent_mps && c.up_mps <= top);
-            prop_assert!(c.yaw_rate_dps.abs() <= l.yaw_rate_dps);
-            prop_assert!(c.gimbal_tilt_rate_dps.abs() <= l.gimbal_rate_dps);
-        }
-    }
-
-    #[test]
-    fn nan_becomes_zero_and_direction_survives() {
-        let l = Limits::default();
-        let c = l.clamp(
-            &Command {
-                forward_mps: f64::NAN,
-                up_mps: f64::INFINITY,
-                ..Command::NEUTRAL
-            },
-            false,
-        );
-        assert!(c.is_neutral());
-        let c = l.clamp(
-            &Command {
-                forward_mps: 1.0,
-                right_mps: 0.5,
-                ..Command::NEUTRAL
-            },
-            false,
-        );
-        assert!((c.forward_mps - 0.2).abs() < 1e-12 && (c.right_mps - 0.1).abs() < 1e-12);
-    }
-}
-
 impl ControlConfig {
     /// Checks every value's range.
     ///
@@ -276,5 +232,49 @@ impl ControlConfig {
             ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn clamped_commands_respect_every_limit(f in -1e3f64..1e3, r in -1e3f64..1e3, u in -1e3f64..1e3,
+                                                y in -1e3f64..1e3, g in -1e3f64..1e3, climb: bool) {
+            let l = Limits::default();
+            let c = l.clamp(&Command { forward_mps: f, right_mps: r, up_mps: u, yaw_rate_dps: y, gimbal_tilt_rate_dps: g }, climb);
+            prop_assert!(c.forward_mps.abs() <= l.forward_mps + 1e-12);
+            prop_assert!(c.right_mps.abs() <= l.right_mps + 1e-12);
+            let top = if climb { l.recovery_climb_mps } else { 0.0 };
+            prop_assert!(c.up_mps >= -l.descent_mps && c.up_mps <= top);
+            prop_assert!(c.yaw_rate_dps.abs() <= l.yaw_rate_dps);
+            prop_assert!(c.gimbal_tilt_rate_dps.abs() <= l.gimbal_rate_dps);
+        }
+    }
+
+    #[test]
+    fn nan_becomes_zero_and_direction_survives() {
+        let l = Limits::default();
+        let c = l.clamp(
+            &Command {
+                forward_mps: f64::NAN,
+                up_mps: f64::INFINITY,
+                ..Command::NEUTRAL
+            },
+            false,
+        );
+        assert!(c.is_neutral());
+        let c = l.clamp(
+            &Command {
+                forward_mps: 1.0,
+                right_mps: 0.5,
+                ..Command::NEUTRAL
+            },
+            false,
+        );
+        assert!((c.forward_mps - 0.2).abs() < 1e-12 && (c.right_mps - 0.1).abs() < 1e-12);
     }
 }

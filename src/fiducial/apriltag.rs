@@ -755,10 +755,9 @@ mod tests {
         let mut det = AprilTagDetector::new(kind, &cam, &[spec(42, size_m)]).expect("detector");
         let mut out = Vec::new();
         for &dist in &[0.5, 1.0, 2.0, 4.0] {
-            for &tilt in &[0.0, 20.0, 40.0, 60.0] {
-                let rot =
-                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (tilt as f64).to_radians())
-                        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4);
+            for &tilt in &[0.0_f64, 20.0, 40.0, 60.0] {
+                let rot = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt.to_radians())
+                    * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4);
                 let t = Vector3::new(0.05 * dist, -0.03 * dist, dist);
                 let img = render_tag(&cam, &fam, 42, size_m, &rot, &t);
                 out.clear();

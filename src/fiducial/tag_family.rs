@@ -205,10 +205,8 @@ mod tests {
         // Row 1 and column 1 are the solid black border, row 2 the white ring, (4..6, 4..6) free.
         assert!(g[1][1..9].iter().all(|&c| c == Cell::Black));
         assert!(g[2][2..8].iter().all(|&c| c == Cell::White));
-        for y in 4..6 {
-            for x in 4..6 {
-                assert_eq!(g[y][x], Cell::Free);
-            }
+        for row in &g[4..6] {
+            assert!(row[4..6].iter().all(|&c| c == Cell::Free));
         }
         assert_ne!(g[3][3], Cell::Free, "inner data ring is data");
         assert!(f.cells(42211).is_none());

@@ -277,7 +277,7 @@ impl Vehicle for MavlinkVehicle {
         };
         if let Some(msg) = msg {
             s.targets.sent(Instant::now());
-            let _ = self.ctx.out.send(Out::Message(msg));
+            let _ = self.ctx.out.send(Out::Message(Box::new(msg)));
         }
         Ok(())
     }

@@ -55,7 +55,7 @@ pub struct Ctx {
 
 impl Ctx {
     fn send(&self, msg: MavMessage) {
-        let _ = self.out.send(Out::Message(msg));
+        let _ = self.out.send(Out::Message(Box::new(msg)));
     }
 
     /// `Err` with the reason once the link is gone: a sequence stops at once, not after its

@@ -48,8 +48,8 @@ pub enum Reply {
 
 /// What the writer is asked to send.
 pub enum Out {
-    /// One message, now.
-    Message(MavMessage),
+    /// One message, now (boxed: a message is up to 280 bytes, the queue's other items a few).
+    Message(Box<MavMessage>),
     /// Neutral outputs three times, 50 ms apart (mavlink.md §7.3); then the reply.
     Stop(oneshot::Sender<()>),
 }
