@@ -68,6 +68,8 @@ def summarise(path, our_component=OUR_COMPONENT):
     records = bad = backwards = 0
     previous = None
     tail = {}
+    last_setpoint = last_gimbal = None
+    trailing_zero_setpoints = 0
     for t, msg in read_tlog(path, tail):
         kind = msg.get_type()
         if kind == "BAD_DATA":
@@ -80,6 +82,12 @@ def summarise(path, our_component=OUR_COMPONENT):
             backwards += 1
         previous = t
         direction = "sent" if msg.get_srcComponent() == our_component else "received"
+        if direction == "sent" and kind == "SET_POSITION_TARGET_LOCAL_NED":
+            last_setpoint = {k: getattr(msg, k) for k in ("vx", "vy", "vz", "yaw_rate")}
+            zero = all(v == 0.0 for v in last_setpoint.values())
+            trailing_zero_setpoints = trailing_zero_setpoints + 1 if zero else 0
+        if direction == "sent" and kind == "GIMBAL_MANAGER_SET_PITCHYAW":
+            last_gimbal = {"pitch_rate": msg.pitch_rate, "yaw_rate": msg.yaw_rate}
         counts[direction][kind] = counts[direction].get(kind, 0) + 1
         source = f"{msg.get_srcSystem()}/{msg.get_srcComponent()}"
         sources.setdefault(source, {})
@@ -97,6 +105,10 @@ def summarise(path, our_component=OUR_COMPONENT):
         "sent": dict(sorted(counts["sent"].items())),
         "received": dict(sorted(counts["received"].items())),
         "by_source": {k: dict(sorted(v.items())) for k, v in sorted(sources.items())},
+        # What we last commanded: after a safe stop, zeros.
+        "last_setpoint": last_setpoint,
+        "trailing_zero_setpoints": trailing_zero_setpoints,
+        "last_gimbal_rate": last_gimbal,
     }
 
 

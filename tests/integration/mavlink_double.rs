@@ -95,6 +95,13 @@ fn the_harness_lands_on_the_virtual_pad_against_the_double() {
     assert!(ours("SET_POSITION_TARGET_LOCAL_NED") >= 100, "{counts}");
     assert!(ours("LANDING_TARGET") >= 20, "{counts}");
     assert!(theirs("ATTITUDE") >= 100, "{counts}");
+    // The way out after the landing: the last setpoint (before the commit) was zero, and the
+    // gimbal was stopped.
+    assert!(
+        counts["trailing_zero_setpoints"].as_u64().unwrap_or(0) >= 1,
+        "{counts}"
+    );
+    assert_eq!(counts["last_gimbal_rate"]["pitch_rate"], 0.0, "{counts}");
 }
 
 #[test]
@@ -201,4 +208,95 @@ fn the_synthetic_camera_is_refused_on_an_autopilot_that_is_not_a_simulator() {
         "{err}"
     );
     assert!(!err.contains("Arming"), "{err}");
+}
+
+/// The double, started by hand: its bridge port and the child.
+fn start_double(extra: &[&str]) -> (u16, std::process::Child) {
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut child = std::process::Command::new(crate::python::python())
+        .arg(repo.join("sitl/vehicle_double.py"))
+        .arg("--params")
+        .arg(repo.join("firmware-params/ardupilot-copter.parm"))
+        .args(["--port", "0", "--watch-port", "0"])
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("the double starts");
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().expect("stdout")),
+        &mut line,
+    )
+    .expect("the double prints its ports");
+    let ports: Value = serde_json::from_str(&line).expect("JSON");
+    let port = ports["port"].as_u64().expect("a port") as u16;
+    (port, child)
+}
+
+#[test]
+fn sigterm_in_flight_ends_with_zero_velocity_and_a_still_gimbal() {
+    use std::io::BufRead;
+    let _turn = ONE_FLIGHT_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let (port, mut double) = start_double(&["--ready-after", "1"]);
+    let tlog = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("double-sigterm.tlog");
+    let mut bridge = crate::binary()
+        .args([
+            "fly",
+            "--backend",
+            "mavlink",
+            "--connect",
+            &format!("tcpout:127.0.0.1:{port}"),
+        ])
+        .args([
+            "--camera",
+            "synthetic",
+            "--synthetic-pad",
+            "2,1.5,30",
+            "--tlog",
+        ])
+        .arg(&tlog)
+        .env("NO_COLOR", "1")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the bridge starts");
+    // Wait until it flies on our setpoints, then stop it as a service manager would. The log
+    // is read to its end on a thread, so the bridge never writes into a closed pipe.
+    let (approach_tx, approach_rx) = std::sync::mpsc::channel();
+    let stderr = bridge.stderr.take().expect("stderr");
+    let reader = std::thread::spawn(move || {
+        let mut log = String::new();
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if line.contains("to=\"approach\"") {
+                let _ = approach_tx.send(());
+            }
+            log.push_str(&line);
+            log.push('\n');
+        }
+        log
+    });
+    let reached = approach_rx.recv_timeout(std::time::Duration::from_secs(120));
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    let pid = bridge.id().to_string();
+    let sent = std::process::Command::new("kill")
+        .args(["-TERM", &pid])
+        .status();
+    assert!(sent.expect("kill runs").success());
+    let status = bridge.wait().expect("the bridge exits");
+    let _ = double.kill();
+    let _ = double.wait();
+    let log = reader.join().expect("the log");
+    assert!(reached.is_ok(), "never reached the approach: {log}");
+    assert_eq!(status.code(), Some(143), "{log}");
+    let out = sitl_output("check_tlog.py", &[tlog.as_os_str()]);
+    let summary: Value = serde_json::from_slice(&out.stdout).expect("check_tlog.py prints JSON");
+    assert!(
+        summary["trailing_zero_setpoints"].as_u64().unwrap_or(0) >= 3,
+        "{summary}"
+    );
+    assert_eq!(summary["last_gimbal_rate"]["pitch_rate"], 0.0, "{summary}");
 }
