@@ -110,7 +110,8 @@ pub struct FlyArgs {
     /// A camera calibration (ROS ost.yaml) for the simulated camera instead of the DJI Spark's.
     #[arg(long, value_name = "FILE")]
     pub camera_calibration: Option<PathBuf>,
-    /// A TOML file of controller settings (the `[control]` table of docs/phases.md).
+    /// A TOML settings file: the `[control]` and `[loop]` tables (docs/phases.md) and the
+    /// `[mavlink]` table (README).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Write per-tick records (frames.csv) and plots into this directory.
