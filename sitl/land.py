@@ -709,6 +709,20 @@ class Run:
         work = tempfile.mkdtemp(prefix="px4-", dir=self.dir)
         # -d: no interactive shell; -w: a fresh working dir (parameters, logs); the ROMFS as data path
         cmd = [binary, "-d", "-w", work, etc]
+        with open(os.path.join(etc, "init.d-posix", "rcS"), encoding="utf-8") as f:
+            rcs = f.read()
+        if "PX4_PARAM_" not in rcs:
+            # PX4 before 1.16 ignores PX4_PARAM_* (observed on 1.15 SIH): a copy of its rcS with
+            # `param set` lines after px4-rc.params (after the airframe, before `gimbal start`)
+            anchor = ". px4-rc.params\n"
+            if anchor not in rcs:
+                raise SetupError(f"{etc}/init.d-posix/rcS: no '{anchor.strip()}' line to set parameters after")
+            sets = "".join(f"param set {k[len('PX4_PARAM_'):]} {v}\n" for k, v in env.items()
+                           if k.startswith("PX4_PARAM_"))
+            script = os.path.join(work, "rcS.fiducial")
+            with open(script, "w", encoding="utf-8") as f:
+                f.write(rcs.replace(anchor, anchor + sets, 1))
+            cmd[1:1] = ["-s", script]
         self.autopilot = self.procs.start("PX4 SIH", cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
         return PX4_BRIDGE_ADDRESS, "px4", PX4_WATCH_ADDRESS
 

@@ -475,10 +475,7 @@ pub async fn takeoff(ctx: &Ctx, height_m: f64) -> Result<(), Refusal> {
 async fn reach(ctx: &Ctx, height_m: f64) -> Result<(), Refusal> {
     let climbed = ctx
         .until(Duration::from_secs(30), |s| {
-            s.flow == Flow::Lost
-                || s.tele
-                    .local
-                    .is_some_and(|(p, _)| -f64::from(p[2]) >= 0.92 * height_m)
+            s.flow == Flow::Lost || s.height_m().is_some_and(|h| h >= 0.92 * height_m)
         })
         .await;
     if climbed {

@@ -105,6 +105,10 @@ pub struct Telemetry {
     pub relative_alt_m: Option<f64>,
     /// HOME_POSITION.altitude (AMSL), metres.
     pub home_amsl_m: Option<f64>,
+    /// HOME_POSITION's place in the local frame (NED, metres): PX4's home is not at the origin
+    /// (observed 0.2 to 0.4 m above it in SIH), so heights and the synthetic pad are measured
+    /// from it.
+    pub home_local: Option<[f32; 3]>,
     /// The gimbal's reported attitude.
     pub gimbal: Option<GimbalAttitude>,
     /// The newest STATUSTEXT (the reason of most refusals).
@@ -255,6 +259,12 @@ impl Shared {
             return;
         }
         let heading = f64::from(rpy[2]);
+        let home = self.tele.home_local.unwrap_or([0.0; 3]);
+        let from_home = Vector3::new(
+            f64::from(pos[0] - home[0]),
+            f64::from(pos[1] - home[1]),
+            f64::from(pos[2] - home[2]),
+        );
         let level_from_cam = self
             .tele
             .gimbal
@@ -270,15 +280,15 @@ impl Shared {
         if let Some(q) = level_from_cam {
             self.pose = Some(CameraPose {
                 time: now,
-                position_ned_m: ned,
+                position_ned_m: from_home,
                 heading_rad: heading,
                 level_from_cam: q,
             });
         }
         let sample = VehicleState {
             time: now,
-            status: self.status(-f64::from(pos[2])),
-            height_m: -f64::from(pos[2]),
+            status: self.status(-from_home.z),
+            height_m: -from_home.z,
             velocity_enu_mps: Vector3::new(
                 f64::from(vel[1]),
                 f64::from(vel[0]),
@@ -332,6 +342,13 @@ impl Shared {
                 })
             }
         }
+    }
+
+    /// Height above home, metres, once the position estimate has arrived.
+    pub fn height_m(&self) -> Option<f64> {
+        let (pos, _) = self.tele.local?;
+        let home_down = self.tele.home_local.map_or(0.0, |h| h[2]);
+        Some(-f64::from(pos[2] - home_down))
     }
 
     /// Our flight status at height `height_m`.

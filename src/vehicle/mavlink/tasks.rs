@@ -11,7 +11,7 @@ use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::time::MissedTickBehavior;
 use tracing::{debug, info, warn};
 
-use super::autopilot::{GimbalProtocol, Mode};
+use super::autopilot::{Autopilot, GimbalProtocol, Mode};
 use super::convert::{body_velocity, GimbalAttitude};
 use super::framing::{DecodeCounts, Decoder};
 use super::link::{LinkReader, LinkWriter, Tlog};
@@ -171,12 +171,17 @@ fn handle(
         MavMessage::GLOBAL_POSITION_INT(g) => {
             s.tele.relative_alt_m = Some(f64::from(g.relative_alt) / 1000.0);
         }
-        MavMessage::HOME_POSITION(h) => s.tele.home_amsl_m = Some(f64::from(h.altitude) / 1000.0),
+        MavMessage::HOME_POSITION(h) => {
+            s.tele.home_amsl_m = Some(f64::from(h.altitude) / 1000.0);
+            if [h.x, h.y, h.z].iter().all(|v| v.is_finite()) {
+                s.tele.home_local = Some([h.x, h.y, h.z]);
+            }
+        }
         MavMessage::EXTENDED_SYS_STATE(e) => s.tele.landed_state = e.landed_state as u8,
         MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(g) => {
             s.tele.gimbal = Some(GimbalAttitude {
                 q: g.q,
-                yaw_in_earth_frame: yaw_in_earth_frame(g.flags),
+                yaw_in_earth_frame: yaw_in_earth_frame(g.flags, s.autopilot),
             });
         }
         MavMessage::STATUSTEXT(t) => {
@@ -213,10 +218,14 @@ fn handle(
 }
 
 /// §7.4: yaw against north if flagged so, or (older senders, neither frame flag) if locked.
-fn yaw_in_earth_frame(flags: GimbalDeviceFlags) -> bool {
+/// PX4 is the exception: 1.15 in SIH reports flags NEUTRAL | ROLL_LOCK | PITCH_LOCK | YAW_LOCK
+/// with yaw 0 while its yaw-less gimbal turns with the vehicle, so without a frame flag its yaw
+/// is taken against the vehicle (observed; read as north it pinned the camera to north).
+fn yaw_in_earth_frame(flags: GimbalDeviceFlags, autopilot: Autopilot) -> bool {
     let earth = flags.contains(GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME);
     let vehicle = flags.contains(GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME);
-    earth || (!vehicle && flags.contains(GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_LOCK))
+    let locked = flags.contains(GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_LOCK);
+    earth || (!vehicle && locked && autopilot == Autopilot::Ardupilot)
 }
 
 /// The writer's settings.
@@ -460,7 +469,6 @@ fn measured_pitch_deg(g: &GimbalAttitude) -> f64 {
 mod tests {
     use super::*;
     use crate::clock::MonotonicClock;
-    use crate::vehicle::mavlink::autopilot::Autopilot;
     use crate::vehicle::mavlink::state::GimbalSetup;
     use mavlink::dialects::ardupilotmega::MavCmd;
 
@@ -520,6 +528,30 @@ mod tests {
             m.input_a, 100,
             "1 deg after 0.1 s at 10 deg/s, in centidegrees"
         );
+    }
+
+    #[test]
+    fn gimbal_yaw_frames_follow_the_flags_and_px4s_practice() {
+        let f = |bits: u16| GimbalDeviceFlags::from_bits_truncate(bits);
+        let ap = Autopilot::Ardupilot;
+        assert!(yaw_in_earth_frame(f(64), ap), "YAW_IN_EARTH_FRAME");
+        assert!(
+            !yaw_in_earth_frame(f(32 | 16), ap),
+            "YAW_IN_VEHICLE_FRAME wins over the lock"
+        );
+        assert!(
+            !yaw_in_earth_frame(f(4 | 8), ap),
+            "ArduPilot's servo mount: body-relative"
+        );
+        assert!(
+            yaw_in_earth_frame(f(16), ap),
+            "an old sender's lock means north"
+        );
+        assert!(
+            !yaw_in_earth_frame(f(30), Autopilot::Px4),
+            "PX4 1.15 SIH's flags 30"
+        );
+        assert!(yaw_in_earth_frame(f(64), Autopilot::Px4));
     }
 
     #[test]
