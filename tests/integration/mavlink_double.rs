@@ -168,32 +168,8 @@ fn the_synthetic_camera_is_refused_on_an_autopilot_that_is_not_a_simulator() {
     let _turn = ONE_FLIGHT_AT_A_TIME
         .lock()
         .unwrap_or_else(|p| p.into_inner());
-    let python = crate::python::python();
-    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut child = std::process::Command::new(python)
-        .arg(repo.join("sitl/vehicle_double.py"))
-        .arg("--params")
-        .arg(repo.join("firmware-params/ardupilot-copter.parm"))
-        .args([
-            "--port",
-            "0",
-            "--watch-port",
-            "0",
-            "--not-a-simulator",
-            "--ready-after",
-            "0.5",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .expect("the double starts");
-    let mut line = String::new();
-    std::io::BufRead::read_line(
-        &mut std::io::BufReader::new(child.stdout.take().expect("stdout")),
-        &mut line,
-    )
-    .expect("the double prints its ports");
-    let ports: Value = serde_json::from_str(&line).expect("JSON");
-    let address = format!("tcpout:127.0.0.1:{}", ports["port"]);
+    let (port, mut child) = start_double(&["--not-a-simulator", "--ready-after", "0.5"]);
+    let address = format!("tcpout:127.0.0.1:{port}");
     let out = crate::binary()
         .args(["fly", "--backend", "mavlink", "--connect", &address])
         .args(["--camera", "synthetic", "--synthetic-pad", "2,1.5,30"])
