@@ -276,3 +276,22 @@ fn sigterm_in_flight_ends_with_zero_velocity_and_a_still_gimbal() {
     );
     assert_eq!(summary["last_gimbal_rate"]["pitch_rate"], 0.0, "{summary}");
 }
+
+#[test]
+fn telemetry_that_stops_in_flight_ends_with_zero_velocity_and_a_still_gimbal() {
+    // The autopilot goes silent but the link stays up: the loop's stale-telemetry rule (2 s)
+    // ends the run with an error before the 3 s heartbeat watchdog, and stop() can still send.
+    let f = fly("stale", &["--heartbeat-stop-after", "14"]);
+    let s = &f.summary;
+    assert_eq!(s["bridge_exit_code"], 4, "{s}\n{}", f.stderr);
+    let bridge_log = std::fs::read_to_string(f.dir.join("bridge.stderr.log")).unwrap_or_default();
+    assert!(bridge_log.contains("telemetry"), "{bridge_log}");
+    let tlog = f.dir.join("bridge.tlog");
+    let out = sitl_output("check_tlog.py", &[tlog.as_os_str()]);
+    let counts: Value = serde_json::from_slice(&out.stdout).expect("check_tlog.py prints JSON");
+    assert!(
+        counts["trailing_zero_setpoints"].as_u64().unwrap_or(0) >= 3,
+        "{counts}"
+    );
+    assert_eq!(counts["last_gimbal_rate"]["pitch_rate"], 0.0, "{counts}");
+}
