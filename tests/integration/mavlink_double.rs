@@ -78,14 +78,7 @@ fn the_harness_lands_on_the_virtual_pad_against_the_double() {
     assert_eq!(s["bridge_exit_code"], 0, "{s}");
     assert_eq!(s["bridge_report"]["stop"], "landed", "{s}");
     // The session's tlog, read back by pymavlink: both directions, the streams we rely on.
-    let tlog = f.dir.join("bridge.tlog");
-    let out = sitl_output("check_tlog.py", &[tlog.as_os_str()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let counts: Value = serde_json::from_slice(&out.stdout).expect("check_tlog.py prints JSON");
+    let counts = read_tlog(&f.dir.join("bridge.tlog"));
     let ours = |t: &str| counts["sent"][t].as_u64().unwrap_or(0);
     let theirs = |t: &str| counts["received"][t].as_u64().unwrap_or(0);
     assert!(
@@ -97,10 +90,24 @@ fn the_harness_lands_on_the_virtual_pad_against_the_double() {
     assert!(theirs("ATTITUDE") >= 100, "{counts}");
     // The way out after the landing: the last setpoint (before the commit) was zero, and the
     // gimbal was stopped.
+    assert_ends_neutral(&counts, 1);
+}
+
+/// The tlog's summary by pymavlink (sitl/check_tlog.py), which must have read it cleanly.
+fn read_tlog(tlog: &std::path::Path) -> Value {
+    let out = sitl_output("check_tlog.py", &[tlog.as_os_str()]);
     assert!(
-        counts["trailing_zero_setpoints"].as_u64().unwrap_or(0) >= 1,
-        "{counts}"
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
     );
+    serde_json::from_slice(&out.stdout).expect("check_tlog.py prints JSON")
+}
+
+/// What the bridge last commanded: at least `zeros` zero setpoints in a row, and gimbal rate 0.
+fn assert_ends_neutral(counts: &Value, zeros: u64) {
+    let trailing = counts["trailing_zero_setpoints"].as_u64().unwrap_or(0);
+    assert!(trailing >= zeros, "{counts}");
     assert_eq!(counts["last_gimbal_rate"]["pitch_rate"], 0.0, "{counts}");
 }
 
@@ -268,13 +275,7 @@ fn sigterm_in_flight_ends_with_zero_velocity_and_a_still_gimbal() {
     let log = reader.join().expect("the log");
     assert!(reached.is_ok(), "never reached the approach: {log}");
     assert_eq!(status.code(), Some(143), "{log}");
-    let out = sitl_output("check_tlog.py", &[tlog.as_os_str()]);
-    let summary: Value = serde_json::from_slice(&out.stdout).expect("check_tlog.py prints JSON");
-    assert!(
-        summary["trailing_zero_setpoints"].as_u64().unwrap_or(0) >= 3,
-        "{summary}"
-    );
-    assert_eq!(summary["last_gimbal_rate"]["pitch_rate"], 0.0, "{summary}");
+    assert_ends_neutral(&read_tlog(&tlog), 3);
 }
 
 #[test]
@@ -286,12 +287,5 @@ fn telemetry_that_stops_in_flight_ends_with_zero_velocity_and_a_still_gimbal() {
     assert_eq!(s["bridge_exit_code"], 4, "{s}\n{}", f.stderr);
     let bridge_log = std::fs::read_to_string(f.dir.join("bridge.stderr.log")).unwrap_or_default();
     assert!(bridge_log.contains("telemetry"), "{bridge_log}");
-    let tlog = f.dir.join("bridge.tlog");
-    let out = sitl_output("check_tlog.py", &[tlog.as_os_str()]);
-    let counts: Value = serde_json::from_slice(&out.stdout).expect("check_tlog.py prints JSON");
-    assert!(
-        counts["trailing_zero_setpoints"].as_u64().unwrap_or(0) >= 3,
-        "{counts}"
-    );
-    assert_eq!(counts["last_gimbal_rate"]["pitch_rate"], 0.0, "{counts}");
+    assert_ends_neutral(&read_tlog(&f.dir.join("bridge.tlog")), 3);
 }

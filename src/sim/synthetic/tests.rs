@@ -487,3 +487,15 @@ fn hang_line_has_the_message_and_milliseconds() {
         "synthetic camera: hanging unix_s=1700000000.250000"
     );
 }
+
+proptest::proptest! {
+    #[test]
+    fn parse_never_panics_and_finite_triples_round_trip(
+        text in "\\PC{0,40}",
+        n in -1e4f64..1e4, e in -1e4f64..1e4, y in -720f64..720.0,
+    ) {
+        let _ = SyntheticPad::parse(&text);
+        let pad = SyntheticPad::parse(&format!("{n},{e},{y}")).expect("three finite numbers");
+        proptest::prop_assert_eq!((pad.north_m, pad.east_m, pad.yaw_deg), (n, e, y));
+    }
+}
