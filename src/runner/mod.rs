@@ -391,7 +391,13 @@ impl Loop {
         });
         match out.action {
             Some(Action::Takeoff(h)) => io.vehicle.takeoff(h).context("takeoff")?,
-            Some(Action::CommitLanding) => io.vehicle.commit_landing().context("landing commit")?,
+            Some(Action::CommitLanding) => {
+                // The autopilot's landing starts from hold, never from our last descent command.
+                io.vehicle
+                    .send(&Command::NEUTRAL)
+                    .context("sending neutral")?;
+                io.vehicle.commit_landing().context("landing commit")?
+            }
             None => {}
         }
         if flies_on_commands(out.phase) {

@@ -36,6 +36,13 @@ pub struct BodyVelocity {
     pub yaw_rate: f32,
 }
 
+impl BodyVelocity {
+    /// Hold: every channel zero.
+    pub fn is_hold(&self) -> bool {
+        [self.vx, self.vy, self.vz, self.yaw_rate] == [0.0; 4]
+    }
+}
+
 /// The setpoint of a [`Command`] (its gimbal channel goes elsewhere, §7). Non-finite channels
 /// become 0: a NaN must never reach an autopilot.
 pub fn body_velocity(cmd: &Command) -> BodyVelocity {

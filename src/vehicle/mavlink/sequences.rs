@@ -10,6 +10,8 @@ use tokio::sync::{broadcast, mpsc};
 use tokio::time::{sleep, timeout};
 use tracing::{info, warn};
 
+use crate::types::Command;
+
 use super::autopilot::{Autopilot, Mode};
 use super::config::MavlinkConfig;
 use super::state::{Flow, Shared};
@@ -500,6 +502,21 @@ pub async fn commit(ctx: &Ctx) -> Result<(), Refusal> {
                 ),
             ));
         }
+    }
+    // The autopilot's landing must start from hold, not from our last descent command.
+    {
+        let mut s = lock(&ctx.shared);
+        s.command = Some((Command::NEUTRAL, Instant::now()));
+        s.hold_sent = false;
+    }
+    if !ctx
+        .until(Duration::from_secs(1), |s| s.hold_sent || !s.setpoints)
+        .await
+    {
+        return Err(ctx.refusal(
+            "landing commit",
+            "no hold setpoint could be sent within 1 s".into(),
+        ));
     }
     let land = ctx.autopilot.land();
     let result = match ctx.set_mode("landing commit", land).await {

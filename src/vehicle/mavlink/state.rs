@@ -140,6 +140,8 @@ pub struct Shared {
     pub command: Option<(Command, Instant)>,
     /// Velocity setpoints may be streamed (our mode, airborne, nothing latched).
     pub setpoints: bool,
+    /// The newest setpoint sent was hold (all zeros).
+    pub hold_sent: bool,
     /// Gimbal commands may be sent.
     pub gimbal_on: bool,
     /// How.
@@ -174,6 +176,7 @@ impl Shared {
             expected: None,
             command: None,
             setpoints: false,
+            hold_sent: false,
             gimbal_on: false,
             gimbal: GimbalSetup {
                 protocol: GimbalProtocol::Auto,

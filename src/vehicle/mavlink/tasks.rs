@@ -346,9 +346,11 @@ async fn periodic(
             .command
             .filter(|(_, at)| at.elapsed() <= config.command_stale)
             .map_or(Command::NEUTRAL, |(c, _)| c);
-        let setpoint = s
-            .setpoints
-            .then(|| wire::setpoint(config.target, &body_velocity(&fresh)));
+        let setpoint = s.setpoints.then(|| {
+            let v = body_velocity(&fresh);
+            s.hold_sent = v.is_hold();
+            wire::setpoint(config.target, &v)
+        });
         let gimbal_msg = gimbal.step(&mut s, fresh.gimbal_tilt_rate_dps);
         (setpoint, gimbal_msg)
     };
@@ -379,6 +381,7 @@ async fn neutral_three_times(
         let (setpoint, gimbal_msg) = {
             let mut s = lock(shared);
             s.command = Some((Command::NEUTRAL, Instant::now()));
+            s.hold_sent |= s.setpoints;
             let sp = s
                 .setpoints
                 .then(|| wire::setpoint(gimbal.config.target, &body_velocity(&Command::NEUTRAL)));
