@@ -111,7 +111,7 @@ pub struct FlyArgs {
     #[arg(long, value_name = "FILE")]
     pub camera_calibration: Option<PathBuf>,
     /// A TOML settings file: the `[control]` and `[loop]` tables (docs/phases.md) and the
-    /// `[mavlink]` table (README).
+    /// `[mavlink]` and `[dji_link]` tables (README).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Write per-tick records (frames.csv) and plots into this directory.
@@ -142,6 +142,14 @@ pub struct FlyArgs {
     /// first frame, as a stuck camera driver would.
     #[arg(long, value_name = "S")]
     pub synthetic_hang_after: Option<f64>,
+    /// The address the DJI app link listens on (`--backend dji`): 0.0.0.0 for a phone on the
+    /// LAN (the link has no authentication: use an isolated network).
+    #[arg(long, value_name = "IP")]
+    pub listen: Option<std::net::IpAddr>,
+    /// Fly the built-in simulator's drone through a double of the DJI app over loopback TCP
+    /// (`--backend dji`); it is not the app.
+    #[arg(long)]
+    pub phone_double: bool,
     /// Record the whole MAVLink session, both directions, into this tlog (MAVProxy's and
     /// QGroundControl's format).
     #[arg(long, value_name = "FILE")]

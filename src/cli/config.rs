@@ -9,6 +9,7 @@ use serde::Deserialize;
 use crate::control::profile::ControlConfig;
 use crate::fiducial::Kind;
 use crate::runner::LoopConfig;
+use crate::vehicle::dji_link::config::DjiLinkConfig;
 use crate::vehicle::mavlink::config::MavlinkConfig;
 
 #[derive(Debug, Default, Deserialize)]
@@ -20,9 +21,11 @@ struct FileConfig {
     timing: LoopConfig,
     #[serde(default)]
     mavlink: MavlinkConfig,
+    #[serde(default)]
+    dji_link: DjiLinkConfig,
 }
 
-/// The validated settings: the controller's, the loop's and the MAVLink backend's.
+/// The validated settings: the controller's, the loop's and the two vehicle links'.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Settings {
     /// The phase controller.
@@ -31,6 +34,8 @@ pub struct Settings {
     pub timing: LoopConfig,
     /// The MAVLink backend's timeouts and retries.
     pub mavlink: MavlinkConfig,
+    /// The DJI app link's ports, caps and timings.
+    pub dji_link: DjiLinkConfig,
 }
 
 /// The landing-commit height for each marker, metres: as low as its pad stays detectable with
@@ -82,7 +87,8 @@ pub fn settings(
     let checked = cfg
         .validate()
         .and_then(|()| parsed.timing.validate())
-        .and_then(|()| parsed.mavlink.validate());
+        .and_then(|()| parsed.mavlink.validate())
+        .and_then(|()| parsed.dji_link.validate());
     if let Err(e) = checked {
         let where_ = file.map_or_else(|| "flags".to_string(), |p| p.display().to_string());
         return Err(super::UsageError(format!("{where_}: {e}")).into());
@@ -91,6 +97,7 @@ pub fn settings(
         control: cfg,
         timing: parsed.timing,
         mavlink: parsed.mavlink,
+        dji_link: parsed.dji_link,
     })
 }
 

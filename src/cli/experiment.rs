@@ -137,6 +137,8 @@ fn landing_args(args: &ExperimentArgs, kind: Kind, i: u32) -> FlyArgs {
         synthetic_pad: None,
         synthetic_hang_after: None,
         tlog: None,
+        listen: None,
+        phone_double: false,
     }
 }
 

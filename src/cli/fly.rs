@@ -134,6 +134,7 @@ pub fn fly_recorded(
         camera,
         mavlink: mavlink_options(args, &settings)?,
         synthetic: synthetic_options(args)?,
+        dji: dji_options(args, &settings)?,
         scenario,
     };
     let mut rig = vehicle::build(args.backend, &options).map_err(|e| match e {
@@ -189,7 +190,7 @@ pub fn fly_recorded(
     let touchdown = rig.truth.as_ref().and_then(|t| t.touchdown());
     let summary = RunSummary::from_records(&outcome.records);
     let end_s = outcome.end_time.as_secs_f64();
-    let simulated = args.backend == Kind::Sim;
+    let simulated = args.backend == Kind::Sim || args.phone_double;
     let report = FlyReport {
         backend: args.backend.name(),
         marker: args.marker.name(),
@@ -234,12 +235,41 @@ fn mavlink_options(
             tlog: args.tlog.clone(),
             simulator_only: args.camera.is_some(),
         })),
-        (Kind::Sim, Some(_)) => Err(usage("--connect is for --backend mavlink")),
-        (Kind::Sim, None) if args.tlog.is_some() => Err(usage(
+        (_, Some(_)) => Err(usage("--connect is for --backend mavlink")),
+        (_, None) if args.tlog.is_some() => Err(usage(
             "--tlog records a MAVLink session: it needs --backend mavlink",
         )),
-        (Kind::Sim, None) => Ok(None),
+        (_, None) => Ok(None),
     }
+}
+
+/// The DJI app link the flags describe; its flags on another backend are refused.
+fn dji_options(
+    args: &FlyArgs,
+    settings: &config::Settings,
+) -> anyhow::Result<Option<vehicle::DjiRigOptions>> {
+    let usage = |m: &str| anyhow::Error::new(super::UsageError(m.to_string()));
+    if args.backend != Kind::Dji {
+        return match (args.listen, args.phone_double) {
+            (None, false) => Ok(None),
+            _ => Err(usage("--listen and --phone-double are for --backend dji")),
+        };
+    }
+    if args.phone_double && args.listen.is_some() {
+        return Err(usage(
+            "--phone-double runs the app's double on loopback: leave out --listen",
+        ));
+    }
+    Ok(Some(vehicle::DjiRigOptions {
+        link: vehicle::dji_link::DjiLinkOptions {
+            listen: args
+                .listen
+                .unwrap_or(std::net::IpAddr::V4(std::net::Ipv4Addr::UNSPECIFIED)),
+            config: settings.dji_link,
+        },
+        calibrated: args.camera_calibration.is_some(),
+        phone_double: args.phone_double,
+    }))
 }
 
 /// The synthetic camera the flags describe.

@@ -7,6 +7,9 @@
 //! in batches, everything received since the last poll, so the loop sees every sample (a
 //! MAVLink autopilot sends attitude at 50 Hz or more) and every late refusal.
 
+pub mod dji_link;
+mod dji_rig;
+pub use dji_rig::DjiRigOptions;
 pub mod mavlink;
 mod mavlink_rig;
 pub mod sim;
@@ -140,6 +143,9 @@ pub enum Kind {
     Sim,
     /// ArduPilot Copter or PX4 over MAVLink (`--connect`, `--autopilot`).
     Mavlink,
+    /// A DJI drone through the author's Android app (`--camera-calibration`, `--listen`), or
+    /// the app's double (`--phone-double`).
+    Dji,
 }
 
 impl Kind {
@@ -148,6 +154,7 @@ impl Kind {
         match self {
             Kind::Sim => "sim",
             Kind::Mavlink => "mavlink",
+            Kind::Dji => "dji",
         }
     }
 }
@@ -176,6 +183,8 @@ pub struct RigOptions {
     pub mavlink: Option<mavlink::MavlinkOptions>,
     /// A camera rendering from the vehicle's own telemetry (`--camera synthetic`).
     pub synthetic: Option<(SyntheticPad, SyntheticOptions)>,
+    /// The DJI app link (`--backend dji`).
+    pub dji: Option<dji_rig::DjiRigOptions>,
 }
 
 /// Why a rig could not be built.
@@ -200,5 +209,6 @@ pub fn build(kind: Kind, options: &RigOptions) -> Result<Rig, BuildError> {
     match kind {
         Kind::Sim => sim::rig(options),
         Kind::Mavlink => mavlink_rig::rig(options),
+        Kind::Dji => dji_rig::rig(options),
     }
 }
