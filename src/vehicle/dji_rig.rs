@@ -53,14 +53,13 @@ pub fn rig(options: &RigOptions) -> Result<Rig, BuildError> {
         dji_link::start(&link, camera.clone(), clock).map_err(BuildError::Usage)?;
     let double = if dji.phone_double {
         let (image_port, command_port) = vehicle.ports();
-        let phone = crate::sim::phone::PhoneOptions {
-            board: link.listen,
+        let mut phone = crate::sim::phone::PhoneOptions::new(
+            link.listen,
             image_port,
             command_port,
-            scenario: options.scenario.clone(),
-            camera,
-            ..crate::sim::phone::PhoneOptions::default()
-        };
+            options.scenario.clone(),
+        );
+        phone.camera = camera;
         let d = crate::sim::phone::PhoneDouble::start(phone)
             .map_err(|e| BuildError::Usage(format!("starting the phone double: {e}")))?;
         Some(PhoneTruth(Some(d)))
