@@ -1,20 +1,19 @@
-//! The double's thread: the app's timers (50 ms app tick, 100 ms actuation, 1 s flight-state
-//! poll), the operator's Takeoff, and the preview frames, over the simulator advanced to the wall
-//! clock (dji-app-link.md §1.1, §3, §4).
+//! The app's thread: its timers (50 ms app tick, 100 ms actuation, 1 s flight-state poll) and the
+//! operator's Takeoff, on the wall clock (dji-app-link.md §1.1, §3, §4). The aircraft is the
+//! simulator on its own thread ([`super::drone`]).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::SyncSender;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use tracing::{debug, info, warn};
+use tracing::{debug, info};
 
+use super::drone::{Drone, DroneSetup, Order};
 use super::session::{ReaderEvent, Session};
 use super::wire::{self, Line, ModeWord, FIELDS};
 use super::{lock, push_capped, PhoneOptions, Shared};
-use crate::camera::{FramePoll, FrameSource};
-use crate::sim::devices::{Sim, SimCamera, TruthSource};
-use crate::types::{Command, FlightStatus, Frame, Timestamp, VehicleState};
+use crate::types::{Command, FlightStatus};
 
 /// The app timer's period, fixed delay (§1.1).
 const APP_TICK_S: f64 = 0.05;
@@ -39,18 +38,30 @@ pub(super) fn run(
     shared: Arc<Mutex<Shared>>,
     built: SyncSender<Result<(), String>>,
 ) {
-    let sim = match Sim::new(&options.scenario, options.camera.clone()) {
-        Ok(sim) => sim,
-        Err(e) => {
-            let _ = built.send(Err(format!("phone double: {e}")));
+    let start = Instant::now();
+    let setup = DroneSetup {
+        scenario: options.scenario.clone(),
+        camera: options.camera.clone(),
+        webp_quality: options.webp_quality,
+        faults: options.faults.clone(),
+        start,
+    };
+    let drone = match Drone::start(setup, shared.clone()) {
+        Ok(drone) => drone,
+        Err(reason) => {
+            let _ = built.send(Err(reason));
             return;
         }
     };
     let _ = built.send(Ok(()));
-    let mut app = App::new(options, sim, shared);
+    let mut app = App::new(options, drone, shared, start);
     let reason = app.run(&stop);
+    // Stops and joins the aircraft thread before the log says the double has ended.
+    drop(app.session.take());
+    let App { drone, shared, .. } = app;
+    drop(drone);
     info!(%reason, "phone double: stopped");
-    lock(&app.shared).log.ended = Some(reason);
+    lock(&shared).log.ended = Some(reason);
 }
 
 /// One command variable and the slider that mirrors it (§4.3).
@@ -77,8 +88,7 @@ struct App {
     options: PhoneOptions,
     shared: Arc<Mutex<Shared>>,
     start: Instant,
-    sim: Sim,
-    camera: SimCamera,
+    drone: Drone,
     session: Option<Session>,
     first_session_s: Option<f64>,
     took_off: bool,
@@ -88,19 +98,12 @@ struct App {
     landing_latch: bool,
     hover_sent: bool,
     landed_sent: u8,
-    /// The newest status from telemetry, and the one the last poll saw.
-    status: FlightStatus,
+    /// The flight state as the last poll saw it.
     polled: FlightStatus,
-    pending: Option<Vec<u8>>,
-    /// Why the simulated run ended, once it has.
-    sim_ended: Option<String>,
-    telemetry: Vec<VehicleState>,
-    rgb: Vec<u8>,
 }
 
 impl App {
-    fn new(options: PhoneOptions, sim: Sim, shared: Arc<Mutex<Shared>>) -> App {
-        let camera = sim.frame_source();
+    fn new(options: PhoneOptions, drone: Drone, shared: Arc<Mutex<Shared>>, start: Instant) -> App {
         let idle = Channel {
             value: 0.0,
             progress: wire::slider_progress(0.0),
@@ -109,9 +112,8 @@ impl App {
         App {
             options,
             shared,
-            start: Instant::now(),
-            sim,
-            camera,
+            start,
+            drone,
             session: None,
             first_session_s: None,
             took_off: false,
@@ -120,12 +122,7 @@ impl App {
             landing_latch: false,
             hover_sent: false,
             landed_sent: 0,
-            status: FlightStatus::OnGround,
             polled: FlightStatus::OnGround,
-            pending: None,
-            sim_ended: None,
-            telemetry: Vec::with_capacity(64),
-            rgb: Vec::new(),
         }
     }
 
@@ -140,12 +137,9 @@ impl App {
             if stop.load(Ordering::Relaxed) {
                 return "stopped".into();
             }
-            if let Err(reason) = self.advance_sim() {
-                return reason;
-            }
-            if let Some(reason) = &self.sim_ended {
+            if let Some(reason) = self.drone.ended() {
                 if !self.landed_owed() {
-                    return reason.clone();
+                    return reason;
                 }
             }
             let now = self.now_s();
@@ -170,52 +164,12 @@ impl App {
         }
     }
 
-    /// Steps the world to the wall clock, takes a delivered frame and the telemetry.
-    fn advance_sim(&mut self) -> Result<(), String> {
-        if self.sim_ended.is_some() {
-            return Ok(());
-        }
-        let now = self.now_s();
-        let poll = self
-            .camera
-            .next_frame(Timestamp::from_secs_f64(now))
-            .map_err(|e| format!("simulated camera: {e}"))?;
-        match poll {
-            FramePoll::Frame(frame) => self.on_frame(frame, now),
-            FramePoll::NotYet => {}
-            FramePoll::Ended => self.sim_ended = Some(self.end_reason()),
-        }
-        self.sim.drain_telemetry(&mut self.telemetry);
-        if let Some(newest) = self.telemetry.last() {
-            self.status = newest.status;
-        }
-        self.telemetry.clear();
-        let touchdown = self.sim.touchdown();
-        let mut s = lock(&self.shared);
-        s.log.status = self.status;
-        s.touchdown = s.touchdown.or(touchdown);
-        Ok(())
-    }
-
     /// The world stops 1 s after touchdown, before the poll's second `landed`; the app runs on
     /// until it has sent both (two polls at most) while it is connected.
     fn landed_owed(&self) -> bool {
         self.mode == ModeWord::Landing
             && self.landed_sent < LANDED_REPEATS
             && self.session.is_some()
-    }
-
-    fn end_reason(&self) -> String {
-        match self.sim.touchdown() {
-            Some(t) => format!(
-                "the simulated run ended: landed at {:.1} s, {:.3} m from the pad centre",
-                t.time_s, t.error_m
-            ),
-            None => format!(
-                "the simulated run ended: max_time_s {} s reached",
-                self.options.scenario.max_time_s
-            ),
-        }
     }
 
     /// The operator presses Takeoff once, `takeoff_after_s` after the first session opened.
@@ -230,9 +184,7 @@ impl App {
         // The app sends the word just before it calls startTakeoff (§2.5).
         self.send_word(ModeWord::Takeoff.as_str(), now);
         self.set_mode(ModeWord::Takeoff);
-        if let Err(status) = self.sim.start_takeoff(TAKEOFF_HEIGHT_M) {
-            self.toast(now, format!("Takeoff failed: the drone is {status:?}"));
-        }
+        self.drone.order(Order::Takeoff(TAKEOFF_HEIGHT_M));
     }
 
     fn set_mode(&mut self, mode: ModeWord) {
@@ -293,7 +245,10 @@ impl App {
 
     /// Sends the pending image, or, when the vanish fault is due, half of it and ends.
     fn send_pending(&mut self, now: f64) -> Result<(), String> {
-        let (Some(session), Some(image)) = (self.session.as_mut(), self.pending.take()) else {
+        let Some(session) = self.session.as_mut() else {
+            return Ok(());
+        };
+        let Some(image) = self.drone.take_pending() else {
             return Ok(());
         };
         let vanish = self.options.faults.vanish_mid_frame_after_s;
@@ -362,7 +317,7 @@ impl App {
             yaw_rate_dps: aircraft(YAW_DPS_PER_UNIT * yaw),
             gimbal_tilt_rate_dps: GIMBAL_DPS_PER_UNIT * tilt,
         };
-        self.sim.set_command(cmd);
+        self.drone.order(Order::Command(cmd));
         push_capped(&mut lock(&self.shared).log.executed, (now, cmd));
         for c in self.channels.iter_mut().filter(|c| c.snap) {
             c.value = wire::slider_value(c.progress);
@@ -377,10 +332,7 @@ impl App {
     /// The latch fires: DJI auto-land if the motors were on at the last poll, else `landed`.
     fn fire_landing(&mut self, now: f64) {
         if motors_on(self.polled) {
-            if let Err(status) = self.sim.start_landing() {
-                warn!(?status, "phone double: startLanding refused");
-                self.toast(now, format!("Landing failed: the drone is {status:?}"));
-            }
+            self.drone.order(Order::Land);
         } else {
             self.landed_sent += 1;
             self.send_word(ModeWord::Landed.as_str(), now);
@@ -389,7 +341,7 @@ impl App {
 
     /// The once-a-second flight-state poll: `precision_hover` and `landed` (§2.5).
     fn poll(&mut self, now: f64) {
-        self.polled = self.status;
+        self.polled = lock(&self.shared).log.status;
         if self.mode == ModeWord::Takeoff && self.polled == FlightStatus::Flying && !self.hover_sent
         {
             self.hover_sent = true;
@@ -403,20 +355,6 @@ impl App {
             self.send_word(ModeWord::Landed.as_str(), now);
         }
     }
-
-    /// A preview frame: grey to RGB, WebP, pending unless one already is (§2.3).
-    fn on_frame(&mut self, frame: Frame, now: f64) {
-        let frozen = self
-            .options
-            .faults
-            .freeze_frames_after_s
-            .is_some_and(|t| now >= t);
-        if !frozen && self.pending.is_none() {
-            let payload = encode_grey(&frame.image, self.options.webp_quality, &mut self.rgb);
-            self.pending = Some(payload);
-        }
-        self.camera.recycle(frame);
-    }
 }
 
 /// DJI's "motors on": anything airborne.
@@ -425,19 +363,4 @@ fn motors_on(status: FlightStatus) -> bool {
         status,
         FlightStatus::TakingOff | FlightStatus::Flying | FlightStatus::Landing
     )
-}
-
-/// The app's frame: the grey preview as RGB with R = G = B, lossy WebP at `quality`. An encoder
-/// failure gives the empty payload, as the app sends when it cannot encode (§2.2 rule 1).
-pub(super) fn encode_grey(image: &image::GrayImage, quality: f32, rgb: &mut Vec<u8>) -> Vec<u8> {
-    rgb.clear();
-    rgb.extend(image.as_raw().iter().flat_map(|&g| [g, g, g]));
-    let encoder = webp::Encoder::from_rgb(rgb, image.width(), image.height());
-    match encoder.encode_simple(false, quality) {
-        Ok(webp) => webp.to_vec(),
-        Err(e) => {
-            warn!(error = ?e, "phone double: WebP encoding failed; sending an empty frame");
-            Vec::new()
-        }
-    }
 }

@@ -12,11 +12,13 @@
 //! sockets, and a log the tests read. Refuses: anything the operator does besides pressing
 //! Takeoff once (no sliders, no Land button), and dialect U.
 //!
-//! The design decision a reader would question: one thread runs the app's timers, the simulator
-//! and the WebP encoder in turn, so a slow render or encode delays the next tick a little, as a
-//! busy phone's fixed-delay timers are delayed; only the line reader has a thread of its own.
+//! The design decision a reader would question: the app's timers and the aircraft run on two
+//! threads (plus one line reader per session), so a slow render or WebP encode never delays a
+//! tick; the simulator is stepped to the wall clock, and falls behind it, rather than stall the
+//! timers, when a debug build renders too slowly to keep up (see `drone`).
 
 mod app;
+mod drone;
 mod session;
 pub mod wire;
 
@@ -147,8 +149,8 @@ pub struct PhoneDouble {
 }
 
 impl PhoneDouble {
-    /// Starts the double's thread. It builds the simulator there and returns once that is done
-    /// (well under a second); the double then connects to the board on its own.
+    /// Starts the double's threads. The simulator is built on its own thread, and this returns
+    /// once that is done (well under a second); the double then connects to the board on its own.
     ///
     /// # Errors
     /// `InvalidInput` for a bad option or scenario, or the error of a refused thread.
