@@ -240,8 +240,11 @@ fn end_reason(sim: &Sim, setup: &DroneSetup) -> String {
 /// The app's frame: the grey preview as RGB with R = G = B, lossy WebP at `quality`. An encoder
 /// failure gives the empty payload, as the app sends when it cannot encode (§2.2 rule 1).
 pub fn encode_grey(image: &image::GrayImage, quality: f32, rgb: &mut Vec<u8>) -> Vec<u8> {
-    rgb.clear();
-    rgb.extend(image.as_raw().iter().flat_map(|&g| [g, g, g]));
+    // Sized once and overwritten: an iterator chain here costs ~100 ms a frame in a debug build.
+    rgb.resize(image.as_raw().len() * 3, 0);
+    for (px, &g) in rgb.chunks_exact_mut(3).zip(image.as_raw()) {
+        px.fill(g);
+    }
     let encoder = webp::Encoder::from_rgb(rgb, image.width(), image.height());
     match encoder.encode_simple(false, quality) {
         Ok(webp) => webp.to_vec(),
