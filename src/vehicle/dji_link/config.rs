@@ -65,7 +65,12 @@ impl DjiLinkConfig {
                 Err(format!("dji_link.{name} = {v} must be in [{min}, {max}]"))
             }
         };
-        within("max_frame_bytes", self.max_frame_bytes as f64, 1024.0, 256.0 * 1048576.0)?;
+        within(
+            "max_frame_bytes",
+            self.max_frame_bytes as f64,
+            1024.0,
+            256.0 * 1048576.0,
+        )?;
         within("frame_stale_s", self.frame_stale_s, 0.1, 5.0)?;
         // Two line periods at the slowest rate: a fresh command is never zeroed between lines.
         within("command_stale_s", self.command_stale_s, 0.1, 2.0)?;

@@ -47,7 +47,12 @@ impl Default for Flight {
 
 impl Flight {
     /// An event word from the app; returns the event for the runner, if it needs one.
-    pub fn on_word(&mut self, w: Word, now: Instant, takeoff_height_m: f64) -> Option<VehicleEvent> {
+    pub fn on_word(
+        &mut self,
+        w: Word,
+        now: Instant,
+        takeoff_height_m: f64,
+    ) -> Option<VehicleEvent> {
         use FlightStatus::*;
         match (w, self.status) {
             (Word::Takeoff, OnGround) => {
@@ -103,9 +108,8 @@ impl Flight {
             let dt = now.saturating_duration_since(at).as_secs_f64();
             let c = self.executing;
             self.height_m = (self.height_m + c.up_mps * dt).max(0.0);
-            self.heading_rad = crate::pose::frames::wrap_pi(
-                self.heading_rad + c.yaw_rate_dps.to_radians() * dt,
-            );
+            self.heading_rad =
+                crate::pose::frames::wrap_pi(self.heading_rad + c.yaw_rate_dps.to_radians() * dt);
         }
         self.integrated_at = Some(now);
         self.executing = next;
@@ -160,7 +164,10 @@ mod tests {
         assert_eq!(g.check_takeoff(t0 + Duration::from_secs(5), 33.0), None);
         assert!(matches!(
             g.check_takeoff(t0 + Duration::from_secs(40), 33.0),
-            Some(VehicleEvent::Refused { what: "takeoff", .. })
+            Some(VehicleEvent::Refused {
+                what: "takeoff",
+                ..
+            })
         ));
         assert_eq!(g.status, FlightStatus::OnGround);
     }

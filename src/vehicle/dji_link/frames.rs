@@ -74,10 +74,8 @@ pub fn classify(payload: &[u8]) -> Payload<'_> {
     if payload.len() >= 12 && &payload[..4] == b"RIFF" && &payload[8..12] == b"WEBP" {
         return Payload::Image(payload);
     }
-    let wordlike = payload.len() <= 32
-        && payload
-            .iter()
-            .all(|&b| b.is_ascii_lowercase() || b == b'_');
+    let wordlike =
+        payload.len() <= 32 && payload.iter().all(|&b| b.is_ascii_lowercase() || b == b'_');
     if !wordlike {
         return Payload::Invalid;
     }
@@ -188,7 +186,10 @@ mod tests {
         let webp = b"RIFF\x23\x1a\x00\x00WEBPVP8 ";
         assert!(matches!(classify(webp), Payload::Image(_)));
         assert_eq!(classify(b""), Payload::Empty);
-        assert_eq!(classify(b"precision_hover"), Payload::Word(Word::PrecisionHover));
+        assert_eq!(
+            classify(b"precision_hover"),
+            Payload::Word(Word::PrecisionHover)
+        );
         assert_eq!(classify(b"new_word"), Payload::UnknownWord("new_word"));
         assert_eq!(classify(b"Takeoff"), Payload::Invalid);
         assert_eq!(classify(b"RIFF\0\0\0\0WAVE"), Payload::Invalid);
@@ -235,7 +236,16 @@ mod tests {
         let mut r: &[u8] = &[0x80, 0, 0, 0, 1, 2, 3];
         let mut buf = Vec::new();
         let e = read_frame(&mut r, 8 << 20, &mut buf).unwrap_err();
-        assert!(matches!(e, FrameError::TooLarge { len: 0x8000_0000, .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                FrameError::TooLarge {
+                    len: 0x8000_0000,
+                    ..
+                }
+            ),
+            "{e}"
+        );
         assert!(buf.capacity() < 1024);
         let mut r: &[u8] = &[0, 0, 0, 10, 1, 2, 3];
         let e = read_frame(&mut r, 64, &mut buf).unwrap_err();
@@ -245,6 +255,13 @@ mod tests {
         );
         let mut r: &[u8] = &[0, 0];
         let e = read_frame(&mut r, 64, &mut buf).unwrap_err();
-        assert!(matches!(e, FrameError::Truncated { part: "length prefix", got: 2, .. }));
+        assert!(matches!(
+            e,
+            FrameError::Truncated {
+                part: "length prefix",
+                got: 2,
+                ..
+            }
+        ));
     }
 }

@@ -16,7 +16,13 @@ pub const NEUTRAL: &str = "0.0000,0.0000,0.0000,0.0000,0.0000\n";
 /// to the app's ±1 (the last guard: the profile's limits are the controller's), a non-finite
 /// value made 0.
 pub fn fields(cmd: &Command) -> [f64; 5] {
-    let unit = |v: f64| if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 };
+    let unit = |v: f64| {
+        if v.is_finite() {
+            v.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        }
+    };
     [
         unit(cmd.right_mps),
         unit(cmd.forward_mps),
@@ -92,7 +98,10 @@ mod tests {
         let l = command_line(&cmd(0.05, -0.2, 10.0, -0.15, -15.0));
         assert_eq!(l, "0.0500,-0.2000,0.2000,-0.1500,-0.1500\n");
         assert_eq!(l.len(), 38);
-        assert_eq!(toast("tracking pad 2").as_deref(), Some("+tracking pad 2\n"));
+        assert_eq!(
+            toast("tracking pad 2").as_deref(),
+            Some("+tracking pad 2\n")
+        );
     }
 
     #[test]

@@ -90,11 +90,17 @@ impl LinkState {
     /// Ends the session: both sockets closed (the app reconnects both together, §1.1).
     pub fn end_session(&mut self, why: &str) {
         let had = self.in_session();
-        for c in [self.image.take(), self.command.take()].into_iter().flatten() {
+        for c in [self.image.take(), self.command.take()]
+            .into_iter()
+            .flatten()
+        {
             c.close();
         }
         if had {
-            tracing::warn!(why, "phone session ended: the app keeps repeating its last command until it reconnects");
+            tracing::warn!(
+                why,
+                "phone session ended: the app keeps repeating its last command until it reconnects"
+            );
         }
         self.fresh_session = false;
         self.no_session_since.get_or_insert_with(Instant::now);

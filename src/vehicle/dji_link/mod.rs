@@ -27,7 +27,7 @@ use self::link::Link;
 use super::{Inbox, Vehicle, VehicleError, VehicleEvent};
 use crate::camera::{CameraError, CameraModel, FramePoll, FrameSource};
 use crate::clock::{Clock, MonotonicClock};
-use crate::types::{Command, Frame, FlightStatus, Timestamp, VehicleState};
+use crate::types::{Command, FlightStatus, Frame, Timestamp, VehicleState};
 
 /// What the link listens on.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,8 +65,12 @@ pub fn start(
 ) -> Result<(DjiLinkVehicle, DjiFrames), String> {
     let cfg = options.config;
     let bind = |port: u16, what: &str| {
-        TcpListener::bind(SocketAddr::new(options.listen, port))
-            .map_err(|e| format!("cannot listen for the app's {what} on {}:{port}: {e}", options.listen))
+        TcpListener::bind(SocketAddr::new(options.listen, port)).map_err(|e| {
+            format!(
+                "cannot listen for the app's {what} on {}:{port}: {e}",
+                options.listen
+            )
+        })
     };
     let image = bind(cfg.image_port, "images")?;
     let command = bind(cfg.command_port, "commands")?;
@@ -181,7 +185,10 @@ impl Vehicle for DjiLinkVehicle {
         let link = &self.running.link;
         let mut s = link.lock();
         inbox.events.append(&mut s.events);
-        let airborne = matches!(s.flight.status, FlightStatus::Flying | FlightStatus::Landing);
+        let airborne = matches!(
+            s.flight.status,
+            FlightStatus::Flying | FlightStatus::Landing
+        );
         let gone_for = s.no_session_since.map(|t| t.elapsed().as_secs_f64());
         if airborne && gone_for.is_some_and(|g| g > link.config.link_lost_s) {
             inbox.events.push(VehicleEvent::LinkLost {
@@ -222,7 +229,10 @@ impl Vehicle for DjiLinkVehicle {
         // Takeoff is the operator's button (§5 G10): wait for the word.
         let dji = self.running.link.config.takeoff_height_m;
         if (height_m - dji).abs() > 0.05 {
-            warn!(asked = height_m, dji, "DJI takes off to its own height, not the profile's");
+            warn!(
+                asked = height_m,
+                dji, "DJI takes off to its own height, not the profile's"
+            );
         }
         let mut s = self.running.link.lock();
         s.queue.extend(lines::toast("ready: press Takeoff"));

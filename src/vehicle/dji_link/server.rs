@@ -62,7 +62,12 @@ pub fn spawn_acceptor(link: Arc<Link>, image: TcpListener, command: TcpListener)
 /// old connection on its port (§1 R1: the app has abandoned it).
 fn accept(link: &Arc<Link>, stream: TcpStream, peer: std::net::IpAddr, port: Port) {
     let mut s = link.lock();
-    let holder = s.image.iter().chain(s.command.iter()).map(|c| c.peer).next();
+    let holder = s
+        .image
+        .iter()
+        .chain(s.command.iter())
+        .map(|c| c.peer)
+        .next();
     if holder.is_some_and(|h| h != peer) {
         s.counters.refused += 1;
         warn!(%peer, holder = ?holder, ?port, "refused a second phone: one phone at a time");
@@ -167,7 +172,11 @@ fn read_images(link: &Arc<Link>, conn: &Conn) {
                 }
             }
             Payload::Invalid => {
-                protocol_error(link, conn, "a payload that is neither WebP nor an event word");
+                protocol_error(
+                    link,
+                    conn,
+                    "a payload that is neither WebP nor an event word",
+                );
                 return;
             }
         }
@@ -204,14 +213,19 @@ fn protocol_error(link: &Link, conn: &Conn, why: &str) {
     let command = s.command.clone();
     drop(s);
     if n.is_power_of_two() {
-        warn!(why, count = n, "bad frame from the phone: neutral sent, image connection reset");
+        warn!(
+            why,
+            count = n,
+            "bad frame from the phone: neutral sent, image connection reset"
+        );
     }
     if let Some(c) = command {
         if (&*c.stream).write_all(NEUTRAL.as_bytes()).is_ok() {
             let mut s = link.lock();
             s.counters.lines += 1;
             s.counters.neutral_lines += 1;
-            s.flight.integrate(Instant::now(), crate::types::Command::NEUTRAL);
+            s.flight
+                .integrate(Instant::now(), crate::types::Command::NEUTRAL);
         }
     }
     end_if_current(link, conn, why);

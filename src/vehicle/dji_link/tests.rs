@@ -19,7 +19,12 @@ fn start_link(config: DjiLinkConfig) -> (DjiLinkVehicle, DjiFrames) {
             ..config
         },
     };
-    start(&options, CameraModel::from_hfov(64, 48, 80.0), MonotonicClock::start()).unwrap()
+    start(
+        &options,
+        CameraModel::from_hfov(64, 48, 80.0),
+        MonotonicClock::start(),
+    )
+    .unwrap()
 }
 
 /// The app's two sockets, as the test drives them.
@@ -81,7 +86,8 @@ impl Phone {
 
 fn connect(from: Ipv4Addr, port: u16) -> TcpStream {
     let s = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
-    s.bind(&SocketAddr::new(IpAddr::V4(from), 0).into()).unwrap();
+    s.bind(&SocketAddr::new(IpAddr::V4(from), 0).into())
+        .unwrap();
     s.connect(&SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), port).into())
         .unwrap();
     s.into()
@@ -185,7 +191,11 @@ fn a_runner_that_stops_commanding_gets_neutral_lines() {
         assert!(quiet.elapsed() < Duration::from_secs(2), "still {l:?}");
     };
     assert_eq!(l, NEUTRAL);
-    assert!(quiet.elapsed() <= Duration::from_millis(700), "{:?}", quiet.elapsed());
+    assert!(
+        quiet.elapsed() <= Duration::from_millis(700),
+        "{:?}",
+        quiet.elapsed()
+    );
 }
 
 #[test]
@@ -204,7 +214,10 @@ fn shutdown_ends_with_three_neutral_lines_then_the_close() {
         }
     }
     assert!(rest.len() >= 3, "{rest:?}");
-    assert!(rest[rest.len() - 3..].iter().all(|l| l == NEUTRAL), "{rest:?}");
+    assert!(
+        rest[rest.len() - 3..].iter().all(|l| l == NEUTRAL),
+        "{rest:?}"
+    );
 }
 
 #[test]
@@ -227,7 +240,10 @@ fn stop_sends_neutral_and_the_commit_sends_hold_then_the_landing_word() {
     let mut inbox = Inbox::default();
     assert!(until(Duration::from_secs(3), || {
         v.poll(&mut inbox).unwrap();
-        inbox.states.last().is_some_and(|s| s.status == FlightStatus::Landed)
+        inbox
+            .states
+            .last()
+            .is_some_and(|s| s.status == FlightStatus::Landed)
     }));
     assert!(inbox.events.is_empty(), "{:?}", inbox.events);
 }
@@ -240,7 +256,10 @@ fn a_huge_length_prefix_resets_the_image_connection_with_neutral_and_serving_goe
     p.image.write_all(&[0x80, 0, 0, 0]).unwrap(); // 2 GiB
     p.line_until(3, |l| l == NEUTRAL);
     assert!(p.image_closed());
-    assert!(until(Duration::from_secs(3), || v.counters().invalid_frames == 1));
+    assert!(until(Duration::from_secs(3), || v
+        .counters()
+        .invalid_frames
+        == 1));
     let mut again = Phone::connect(&v);
     assert_eq!(again.line(), NEUTRAL);
 }
@@ -248,16 +267,22 @@ fn a_huge_length_prefix_resets_the_image_connection_with_neutral_and_serving_goe
 #[test]
 fn a_payload_that_is_neither_webp_nor_a_word_resets_and_a_broken_webp_too() {
     let (v, _f) = start_link(DjiLinkConfig::default());
-    for (i, bad) in [b"\x89PNG\r\n".to_vec(), b"RIFF\0\0\0\0WEBPjunkjunk".to_vec()]
-        .into_iter()
-        .enumerate()
+    for (i, bad) in [
+        b"\x89PNG\r\n".to_vec(),
+        b"RIFF\0\0\0\0WEBPjunkjunk".to_vec(),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let mut p = Phone::connect(&v);
         assert_eq!(p.line(), NEUTRAL);
         p.frame(&bad);
         assert!(p.image_closed(), "case {i}");
         let n = i as u64 + 1;
-        assert!(until(Duration::from_secs(3), || v.counters().invalid_frames == n));
+        assert!(until(Duration::from_secs(3), || v
+            .counters()
+            .invalid_frames
+            == n));
     }
     // An unknown lowercase word is only logged; an empty frame only a tick.
     let mut p = Phone::connect(&v);
@@ -267,7 +292,7 @@ fn a_payload_that_is_neither_webp_nor_a_word_resets_and_a_broken_webp_too() {
     p.frame(b"search");
     std::thread::sleep(Duration::from_millis(200));
     assert_eq!(v.counters().invalid_frames, 2);
-    assert!(!v.running.link.lock().image.is_none());
+    assert!(v.running.link.lock().image.is_some());
 }
 
 #[test]
@@ -277,7 +302,11 @@ fn a_phone_that_vanishes_mid_frame_ends_the_session_and_may_come_back() {
     p.line_until(20, |l| l != NEUTRAL && !l.starts_with('+'));
     p.image.write_all(&[0, 0, 0, 100, 1, 2, 3]).unwrap();
     drop(p);
-    assert!(until(Duration::from_secs(3), || !v.running.link.lock().in_session()));
+    assert!(until(Duration::from_secs(3), || !v
+        .running
+        .link
+        .lock()
+        .in_session()));
     let mut back = Phone::connect(&v);
     assert_eq!(back.line(), NEUTRAL);
     assert_eq!(v.counters().sessions, 2);
