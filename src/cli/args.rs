@@ -150,6 +150,10 @@ pub struct FlyArgs {
     /// (`--backend dji`); it is not the app.
     #[arg(long)]
     pub phone_double: bool,
+    /// Write every image the DJI app sends into this directory, as it came (WebP), to calibrate
+    /// the camera on the images as received (`--backend dji`).
+    #[arg(long, value_name = "DIR")]
+    pub save_frames: Option<PathBuf>,
     /// Record the whole MAVLink session, both directions, into this tlog (MAVProxy's and
     /// QGroundControl's format).
     #[arg(long, value_name = "FILE")]

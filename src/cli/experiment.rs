@@ -139,6 +139,7 @@ fn landing_args(args: &ExperimentArgs, kind: Kind, i: u32) -> FlyArgs {
         tlog: None,
         listen: None,
         phone_double: false,
+        save_frames: None,
     }
 }
 

@@ -250,9 +250,11 @@ fn dji_options(
 ) -> anyhow::Result<Option<vehicle::DjiRigOptions>> {
     let usage = |m: &str| anyhow::Error::new(super::UsageError(m.to_string()));
     if args.backend != Kind::Dji {
-        return match (args.listen, args.phone_double) {
-            (None, false) => Ok(None),
-            _ => Err(usage("--listen and --phone-double are for --backend dji")),
+        return match (args.listen, args.phone_double, &args.save_frames) {
+            (None, false, None) => Ok(None),
+            _ => Err(usage(
+                "--listen, --phone-double and --save-frames are for --backend dji",
+            )),
         };
     }
     if args.phone_double && args.listen.is_some() {
@@ -266,6 +268,7 @@ fn dji_options(
                 .listen
                 .unwrap_or(std::net::IpAddr::V4(std::net::Ipv4Addr::UNSPECIFIED)),
             config: settings.dji_link,
+            save_frames: args.save_frames.clone(),
         },
         calibrated: args.camera_calibration.is_some(),
         phone_double: args.phone_double,
@@ -333,7 +336,9 @@ pub fn summary_line(r: &FlyReport) -> String {
                 "did not land: the frames ended in {} (the simulator gives up after its time limit)",
                 r.final_phase
             ),
-            StopReason::Landed => format!("landed in {} without touchdown data", r.final_phase),
+            StopReason::Landed => {
+                "landed: the vehicle reported the touchdown (no truth here to judge where)".into()
+            }
         },
     }
 }

@@ -36,7 +36,7 @@ pub fn rig(options: &RigOptions) -> Result<Rig, BuildError> {
                 .into(),
         ));
     }
-    let mut link = dji.link;
+    let mut link = dji.link.clone();
     if dji.phone_double {
         // The double runs in this process: loopback, and free ports.
         link.listen = IpAddr::V4(Ipv4Addr::LOCALHOST);

@@ -1,6 +1,7 @@
 //! The one integration-test binary: one module per area.
 
 mod cli;
+mod dji_double;
 mod experiment;
 mod landing;
 mod mavlink_double;
@@ -13,4 +14,11 @@ mod run_loop;
 /// The release binary under test.
 pub fn binary() -> std::process::Command {
     std::process::Command::new(env!("CARGO_BIN_EXE_fiducial-lander"))
+}
+
+/// Flights that run in real time (an autopilot double, the phone double) take turns: two at once
+/// on a two-core machine would starve each other's control loops.
+pub fn one_realtime_flight_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TURN.lock().unwrap_or_else(|p| p.into_inner())
 }

@@ -6,15 +6,10 @@
 
 use std::ffi::OsStr;
 use std::path::PathBuf;
-use std::sync::Mutex;
 
 use serde_json::Value;
 
 use crate::python::sitl_output;
-
-/// These flights run in real time: two at once on a two-core machine would starve each other's
-/// control loops, so they take turns.
-static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 struct Flight {
     code: Option<i32>,
@@ -24,9 +19,7 @@ struct Flight {
 }
 
 fn fly(name: &str, extra: &[&str]) -> Flight {
-    let _turn = ONE_FLIGHT_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
+    let _turn = crate::one_realtime_flight_at_a_time();
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("double-{name}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("out dir");
@@ -172,9 +165,7 @@ fn a_hung_camera_zeroes_the_velocity_within_0_3_s() {
 fn the_synthetic_camera_is_refused_on_an_autopilot_that_is_not_a_simulator() {
     // The double without its SIM_ parameters stands for a real flight controller: flying it
     // towards a pad that exists only in the renderer must be refused before anything arms.
-    let _turn = ONE_FLIGHT_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
+    let _turn = crate::one_realtime_flight_at_a_time();
     let (port, mut child) = start_double(&["--not-a-simulator", "--ready-after", "0.5"]);
     let address = format!("tcpout:127.0.0.1:{port}");
     let out = crate::binary()
@@ -219,9 +210,7 @@ fn start_double(extra: &[&str]) -> (u16, std::process::Child) {
 #[test]
 fn sigterm_in_flight_ends_with_zero_velocity_and_a_still_gimbal() {
     use std::io::BufRead;
-    let _turn = ONE_FLIGHT_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
+    let _turn = crate::one_realtime_flight_at_a_time();
     let (port, mut double) = start_double(&["--ready-after", "1"]);
     let tlog = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("double-sigterm.tlog");
     let mut bridge = crate::binary()

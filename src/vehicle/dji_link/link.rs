@@ -4,6 +4,7 @@
 
 use std::collections::VecDeque;
 use std::net::{IpAddr, Shutdown, TcpStream};
+use std::path::PathBuf;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::Instant;
 
@@ -118,11 +119,17 @@ pub struct Link {
     pub config: DjiLinkConfig,
     /// The run clock (frames are stamped on it).
     pub clock: MonotonicClock,
+    /// Where received images are also written, if anywhere.
+    pub save_frames: Option<PathBuf>,
 }
 
 impl Link {
     /// A link with no session yet.
-    pub fn new(config: DjiLinkConfig, clock: MonotonicClock) -> Arc<Link> {
+    pub fn new(
+        config: DjiLinkConfig,
+        clock: MonotonicClock,
+        save_frames: Option<PathBuf>,
+    ) -> Arc<Link> {
         Arc::new(Link {
             state: Mutex::new(LinkState {
                 no_session_since: Some(Instant::now()),
@@ -131,6 +138,7 @@ impl Link {
             frame_ready: Condvar::new(),
             config,
             clock,
+            save_frames,
         })
     }
 

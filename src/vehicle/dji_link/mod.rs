@@ -14,6 +14,7 @@ mod link;
 mod server;
 
 use std::net::{IpAddr, SocketAddr, TcpListener};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -30,12 +31,14 @@ use crate::clock::{Clock, MonotonicClock};
 use crate::types::{Command, FlightStatus, Frame, Timestamp, VehicleState};
 
 /// What the link listens on.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct DjiLinkOptions {
     /// The address to bind both ports on (0.0.0.0 for a phone on the LAN).
     pub listen: IpAddr,
     /// Ports, caps and timings.
     pub config: DjiLinkConfig,
+    /// Every received image is also written here as the app sent it (for calibration).
+    pub save_frames: Option<PathBuf>,
 }
 
 /// The running link: its threads, shared by the vehicle and the frame source.
@@ -76,7 +79,11 @@ pub fn start(
     let command = bind(cfg.command_port, "commands")?;
     let port = |l: &TcpListener| l.local_addr().map(|a| a.port()).unwrap_or(0);
     let ports = (port(&image), port(&command));
-    let link = Link::new(cfg, clock);
+    if let Some(dir) = &options.save_frames {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("--save-frames: cannot create {}: {e}", dir.display()))?;
+    }
+    let link = Link::new(cfg, clock, options.save_frames.clone());
     let threads = vec![
         server::spawn_acceptor(link.clone(), image, command),
         server::spawn_sender(link.clone()),

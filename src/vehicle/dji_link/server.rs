@@ -195,13 +195,28 @@ fn take_image(link: &Link, bytes: &[u8], arrival: Instant) -> Result<(), String>
     let mut s = link.lock();
     s.last_image = Some(arrival);
     s.counters.images += 1;
+    let seq = s.counters.images;
     s.newest_frame = Some(Frame {
-        seq: s.counters.images,
+        seq,
         capture_time,
         image,
     });
     link.frame_ready.notify_all();
+    drop(s);
+    if let Some(dir) = &link.save_frames {
+        save(dir, seq, bytes);
+    }
     Ok(())
+}
+
+/// Writes an image as received; a failure is logged (rarely) and never stops the flight.
+fn save(dir: &std::path::Path, seq: u64, bytes: &[u8]) {
+    let path = dir.join(format!("frame-{seq:06}.webp"));
+    if let Err(e) = std::fs::write(&path, bytes) {
+        if seq.is_power_of_two() {
+            warn!(path = %path.display(), error = %e, "--save-frames: cannot write");
+        }
+    }
 }
 
 /// §2.1's hazard procedure: the neutral line now, the image connection closed (the app then

@@ -18,6 +18,7 @@ fn start_link(config: DjiLinkConfig) -> (DjiLinkVehicle, DjiFrames) {
             command_port: 0,
             ..config
         },
+        save_frames: None,
     };
     start(
         &options,
@@ -371,4 +372,31 @@ fn images_are_frames_stamped_before_their_arrival_and_a_wrong_size_is_named() {
         }
     };
     assert!(e.to_string().contains("100x75"), "{e}");
+}
+
+#[test]
+fn save_frames_writes_each_image_as_it_came() {
+    let dir = std::env::temp_dir().join(format!("fl-dji-save-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let options = DjiLinkOptions {
+        listen: IpAddr::V4(Ipv4Addr::LOCALHOST),
+        config: DjiLinkConfig {
+            image_port: 0,
+            command_port: 0,
+            ..DjiLinkConfig::default()
+        },
+        save_frames: Some(dir.clone()),
+    };
+    let camera = CameraModel::from_hfov(64, 48, 80.0);
+    let (v, _f) = start(&options, camera, MonotonicClock::start()).unwrap();
+    let mut p = Phone::connect(&v);
+    assert_eq!(p.line(), NEUTRAL);
+    let image = webp(64, 48);
+    p.frame(&image);
+    let saved = dir.join("frame-000001.webp");
+    assert!(until(Duration::from_secs(3), || saved.exists()
+        && v.counters().images == 1));
+    assert!(until(Duration::from_secs(1), || std::fs::read(&saved).ok()
+        == Some(image.clone())));
+    let _ = std::fs::remove_dir_all(&dir);
 }
