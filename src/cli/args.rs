@@ -28,6 +28,8 @@ pub struct Cli {
 }
 
 /// The subcommands.
+// Parsed once per run: the size of the `fly` flags does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum CommandArgs {
     /// Fly one landing (the built-in simulator unless a vehicle is named).
