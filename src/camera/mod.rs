@@ -4,11 +4,44 @@
 //! runs on the distorted image; only feature points are undistorted (fiducials.md §0).
 
 pub mod calib;
+pub mod files;
+#[cfg(feature = "opencv")]
+pub mod opencv;
+pub mod spec;
 
 use nalgebra::{Point2, Vector3};
 use thiserror::Error;
 
 use crate::types::{Frame, Timestamp};
+
+/// Opens the real camera `spec` names (not `synthetic`, which renders from a vehicle's telemetry
+/// and is built by the backend). Frames are stamped on `clock`, the run's clock.
+///
+/// # Errors
+/// A source that cannot be opened, or a kind this build lacks (naming the feature to enable).
+pub fn open(
+    spec: &spec::CameraSpec,
+    model: CameraModel,
+    clock: crate::clock::MonotonicClock,
+) -> Result<Box<dyn FrameSource>, CameraError> {
+    use spec::CameraSpec;
+    match spec {
+        CameraSpec::Synthetic => Err(CameraError::Open {
+            source_name: "synthetic".into(),
+            reason: "the synthetic camera is built by the backend, not opened".into(),
+        }),
+        CameraSpec::Images { pattern, fps } => Ok(Box::new(files::ImageSequence::open(
+            pattern, *fps, model, clock,
+        )?)),
+        #[cfg(feature = "opencv")]
+        other => opencv::open(other, model, clock),
+        #[cfg(not(feature = "opencv"))]
+        other => Err(CameraError::Open {
+            source_name: other.to_string(),
+            reason: "this build has no OpenCV capture: rebuild with `cargo build --release --features opencv` (needs libopencv-dev, clang, libclang-dev)".into(),
+        }),
+    }
+}
 
 /// A stream of timestamped frames. Capture times are on the run's clock (the one the loop and
 /// the vehicle are given), so the loop can tell how old a frame is.
@@ -46,6 +79,14 @@ pub enum CameraError {
         /// Sequence number of the bad frame.
         seq: u64,
         /// What was wrong with it.
+        reason: String,
+    },
+    /// The source cannot be opened, or this build cannot read it (a missing feature).
+    #[error("{source_name}: {reason}")]
+    Open {
+        /// The device, file, pipeline or address.
+        source_name: String,
+        /// What is wrong, and what to do about it.
         reason: String,
     },
     /// The source itself failed (device gone, file unreadable).

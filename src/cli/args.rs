@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::camera::spec::CameraSpec;
 use crate::fiducial;
 use crate::pose::ambiguity::AmbiguityRule;
 use crate::sim::link::LatencyProfile;
@@ -132,10 +133,12 @@ pub struct FlyArgs {
     /// How the gimbal's tilt is commanded (`--backend mavlink`).
     #[arg(long, value_enum, default_value_t = GimbalProtocol::Auto)]
     pub gimbal_protocol: GimbalProtocol,
-    /// Where frames come from besides the simulator's own camera: `synthetic` renders them
-    /// from the vehicle's reported pose (`--backend mavlink` against a SITL).
-    #[arg(long, value_enum)]
-    pub camera: Option<CameraChoice>,
+    /// The camera of `--backend mavlink`: `synthetic` renders frames from the vehicle's
+    /// reported pose (a SITL); `images:DIR_OR_GLOB[@FPS]` plays an image sequence; with the
+    /// `opencv` feature, `v4l2:/dev/videoN[:WxH[@FPS]]`, `gst:PIPELINE`, `rtsp://...`,
+    /// `file:VIDEO` (docs/camera.md).
+    #[arg(long, value_name = "SPEC", value_parser = CameraSpec::parse)]
+    pub camera: Option<CameraSpec>,
     /// The synthetic camera's pad in the autopilot's local frame: metres north and east of
     /// home, and its top edge's direction in degrees clockwise from north.
     #[arg(long, value_name = "NORTH,EAST,YAW", value_parser = SyntheticPad::parse, allow_hyphen_values = true)]
@@ -160,13 +163,6 @@ pub struct FlyArgs {
     /// QGroundControl's format).
     #[arg(long, value_name = "FILE")]
     pub tlog: Option<PathBuf>,
-}
-
-/// The cameras `--camera` names.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum CameraChoice {
-    /// Frames rendered from the vehicle's own telemetry (for autopilot SITL).
-    Synthetic,
 }
 
 fn parse_address(s: &str) -> Result<Address, String> {

@@ -11,6 +11,7 @@ use tracing::info;
 
 use super::args::FlyArgs;
 use super::config;
+use crate::camera::spec::CameraSpec;
 use crate::camera::{calib, CameraModel};
 use crate::fiducial;
 use crate::pad::Pad;
@@ -134,6 +135,7 @@ pub fn fly_recorded(
         camera,
         mavlink: mavlink_options(args, &settings)?,
         synthetic: synthetic_options(args)?,
+        real_camera: real_camera(args)?,
         dji: dji_options(args, &settings)?,
         scenario,
     };
@@ -233,7 +235,7 @@ fn mavlink_options(
             gimbal: args.gimbal_protocol,
             config: settings.mavlink,
             tlog: args.tlog.clone(),
-            simulator_only: args.camera.is_some(),
+            simulator_only: args.camera == Some(CameraSpec::Synthetic),
         })),
         (_, Some(_)) => Err(usage("--connect is for --backend mavlink")),
         (_, None) if args.tlog.is_some() => Err(usage(
@@ -275,14 +277,31 @@ fn dji_options(
     }))
 }
 
+/// A real camera (`--camera` other than `synthetic`): only a MAVLink vehicle flies with one (the
+/// simulator renders its own, the DJI app sends its own), and only with its calibration.
+fn real_camera(args: &FlyArgs) -> anyhow::Result<Option<CameraSpec>> {
+    let usage = |m: String| anyhow::Error::new(super::UsageError(m));
+    match &args.camera {
+        None | Some(CameraSpec::Synthetic) => Ok(None),
+        Some(spec) if args.backend != Kind::Mavlink => Err(usage(format!(
+            "--camera {spec} is for --backend mavlink (the simulator renders its own frames, the DJI app sends its own)"
+        ))),
+        Some(spec) if args.camera_calibration.is_none() => Err(usage(format!(
+            "--camera {spec} needs --camera-calibration FILE: every pose is only as good as the calibration (docs/camera.md)"
+        ))),
+        Some(spec) => Ok(Some(spec.clone())),
+    }
+}
+
 /// The synthetic camera the flags describe.
 fn synthetic_options(
     args: &FlyArgs,
 ) -> anyhow::Result<Option<(crate::sim::synthetic::SyntheticPad, SyntheticOptions)>> {
     let usage = |m: &str| anyhow::Error::new(super::UsageError(m.to_string()));
-    match (args.camera, args.synthetic_pad) {
-        (None, None) if args.synthetic_hang_after.is_none() => Ok(None),
-        (Some(_), Some(pad)) if args.backend == Kind::Mavlink => Ok(Some((
+    let synthetic = args.camera == Some(CameraSpec::Synthetic);
+    match (synthetic, args.synthetic_pad) {
+        (false, None) if args.synthetic_hang_after.is_none() => Ok(None),
+        (true, Some(pad)) if args.backend == Kind::Mavlink => Ok(Some((
             pad,
             SyntheticOptions {
                 seed: args.seed,
@@ -290,10 +309,10 @@ fn synthetic_options(
                 ..SyntheticOptions::default()
             },
         ))),
-        (Some(_), Some(_)) => Err(usage(
+        (true, Some(_)) => Err(usage(
             "--camera synthetic renders from a real vehicle's telemetry: it needs --backend mavlink",
         )),
-        (Some(_), None) => Err(usage("--camera synthetic needs --synthetic-pad NORTH,EAST,YAW")),
+        (true, None) => Err(usage("--camera synthetic needs --synthetic-pad NORTH,EAST,YAW")),
         _ => Err(usage("--synthetic-pad and --synthetic-hang-after need --camera synthetic")),
     }
 }

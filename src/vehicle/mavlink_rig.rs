@@ -1,7 +1,7 @@
-//! The rig of `--backend mavlink`: the autopilot, the run's wall clock, and the camera. Until
-//! real cameras land (issue 10), the camera is the synthetic one, rendering from the vehicle's
-//! own telemetry with the pad at a place in its local frame, so the whole loop runs against an
-//! autopilot SITL.
+//! The rig of `--backend mavlink`: the autopilot, the run's wall clock, and the camera: a real
+//! one (`--camera SPEC` with its calibration), or the synthetic one, rendering from the
+//! vehicle's own telemetry with the pad at a place in its local frame, so the whole loop runs
+//! against an autopilot SITL.
 
 use std::sync::{Arc, Mutex};
 
@@ -21,10 +21,13 @@ pub fn rig(options: &RigOptions) -> Result<Rig, BuildError> {
         .mavlink
         .as_ref()
         .ok_or_else(|| BuildError::Usage("--backend mavlink needs --connect ADDRESS".into()))?;
+    if let Some(spec) = &options.real_camera {
+        return with_camera(options, link, spec);
+    }
     let Some((pad, synthetic)) = options.synthetic.clone() else {
         return Err(BuildError::Usage(
-            "--backend mavlink needs a camera: --camera synthetic --synthetic-pad N,E,YAW \
-             (real cameras are not supported yet)"
+            "--backend mavlink needs a camera: --camera SPEC --camera-calibration FILE \
+             (docs/camera.md), or --camera synthetic --synthetic-pad N,E,YAW against a SITL"
                 .into(),
         ));
     };
@@ -123,4 +126,26 @@ impl TruthSource for LandingTruth {
             })
             .flatten()
     }
+}
+
+/// A real camera: the vehicle as it is (nothing here knows where the pad truly is). The camera
+/// opens after the autopilot is ready, on the run's clock; a camera that cannot open stops the
+/// run before anything was commanded.
+fn with_camera(
+    options: &RigOptions,
+    link: &super::mavlink::MavlinkOptions,
+    spec: &crate::camera::spec::CameraSpec,
+) -> Result<Rig, BuildError> {
+    let vehicle =
+        MavlinkVehicle::connect(link, MonotonicClock::start()).map_err(BuildError::Mavlink)?;
+    let clock = MonotonicClock::start();
+    vehicle.restart_clock(clock);
+    let source = crate::camera::open(spec, options.camera.clone(), clock)
+        .map_err(|e| BuildError::Usage(format!("--camera: {e}")))?;
+    Ok(Rig {
+        clock: Box::new(clock),
+        source,
+        vehicle: Box::new(vehicle),
+        truth: None,
+    })
 }

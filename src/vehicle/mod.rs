@@ -183,6 +183,9 @@ pub struct RigOptions {
     pub mavlink: Option<mavlink::MavlinkOptions>,
     /// A camera rendering from the vehicle's own telemetry (`--camera synthetic`).
     pub synthetic: Option<(SyntheticPad, SyntheticOptions)>,
+    /// A real camera for a MAVLink vehicle (`--camera` other than `synthetic`); `camera` is
+    /// then its calibration.
+    pub real_camera: Option<crate::camera::spec::CameraSpec>,
     /// The DJI app link (`--backend dji`).
     pub dji: Option<dji_rig::DjiRigOptions>,
 }
