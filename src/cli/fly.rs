@@ -289,7 +289,16 @@ fn real_camera(args: &FlyArgs) -> anyhow::Result<Option<CameraSpec>> {
         Some(spec) if args.camera_calibration.is_none() => Err(usage(format!(
             "--camera {spec} needs --camera-calibration FILE: every pose is only as good as the calibration (docs/camera.md)"
         ))),
-        Some(spec) => Ok(Some(spec.clone())),
+        Some(spec) if spec.needs_opencv() && !cfg!(feature = "opencv") => Err(usage(format!(
+            "--camera {spec}: this build has no OpenCV capture; rebuild with `cargo build --release --features opencv` (docs/camera.md)"
+        ))),
+        Some(spec) => {
+            // Before connecting to anything: a sequence with no images is refused at once.
+            if let CameraSpec::Images { pattern, .. } = spec {
+                crate::camera::files::list(pattern).map_err(|e| usage(format!("--camera: {e}")))?;
+            }
+            Ok(Some(spec.clone()))
+        }
     }
 }
 

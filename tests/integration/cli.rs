@@ -132,3 +132,73 @@ fn a_loop_limit_out_of_range_is_refused_naming_the_field() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("loop.frame_timeout_s"), "{err}");
 }
+
+#[test]
+fn a_real_camera_is_for_a_vehicle_and_needs_its_calibration() {
+    let refused = |args: &[&str]| {
+        let out = binary().args(args).output().expect("runs");
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = refused(&["fly", "--camera", "webcam"]);
+    assert!(err.contains("webcam") && err.contains("v4l2:"), "{err}");
+    let err = refused(&["fly", "--camera", "images:frames"]);
+    assert!(err.contains("--backend mavlink"), "{err}");
+    let connect = [
+        "fly",
+        "--backend",
+        "mavlink",
+        "--connect",
+        "tcpout:127.0.0.1:9",
+    ];
+    let err = refused(&[&connect[..], &["--camera", "images:frames"]].concat());
+    assert!(err.contains("--camera-calibration"), "{err}");
+    let dir = std::env::temp_dir().join(format!("fl-nocam-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let calib = dir.join("cam.yaml");
+    std::fs::write(&calib, CALIBRATION).expect("write");
+    let calib = calib.to_str().expect("utf-8");
+    let empty = dir.to_str().expect("utf-8");
+    let err = refused(
+        &[
+            &connect[..],
+            &[
+                "--camera",
+                &format!("images:{empty}"),
+                "--camera-calibration",
+                calib,
+            ],
+        ]
+        .concat(),
+    );
+    assert!(err.contains("no images found"), "{err}");
+    if !cfg!(feature = "opencv") {
+        let err = refused(
+            &[
+                &connect[..],
+                &[
+                    "--camera",
+                    "v4l2:/dev/video0",
+                    "--camera-calibration",
+                    calib,
+                ],
+            ]
+            .concat(),
+        );
+        assert!(err.contains("--features opencv"), "{err}");
+    }
+}
+
+const CALIBRATION: &str = "image_width: 640
+image_height: 480
+camera_name: test
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [500.0, 0.0, 319.5, 0.0, 500.0, 239.5, 0.0, 0.0, 1.0]
+distortion_model: plumb_bob
+distortion_coefficients:
+  rows: 1
+  cols: 5
+  data: [0.0, 0.0, 0.0, 0.0, 0.0]
+";
