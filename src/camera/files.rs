@@ -136,11 +136,11 @@ impl FrameSource for ImageSequence {
         let image =
             read_grey(&self.files[i]).map_err(|reason| CameraError::Malformed { seq, reason })?;
         if image.dimensions() != (self.model.width, self.model.height) {
-            return Err(CameraError::Malformed {
-                seq,
+            // A sequence of another size than the calibration is a wrong calibration.
+            return Err(CameraError::Open {
+                source_name: self.files[i].display().to_string(),
                 reason: format!(
-                    "{}: {}x{} but the calibration is for {}x{}",
-                    self.files[i].display(),
+                    "{}x{} but the calibration is for {}x{}",
                     image.width(),
                     image.height(),
                     self.model.width,

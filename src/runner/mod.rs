@@ -23,7 +23,7 @@ use anyhow::Context;
 use tracing::{info, warn};
 
 pub use self::freshness::{Freshness, Hold, LoopConfig, StaleError};
-use crate::camera::{FramePoll, FrameSource};
+use crate::camera::{CameraError, FramePoll, FrameSource};
 use crate::clock::Clock;
 use crate::control::controller::{Action, ControlCounters, ControlInput, PhaseController};
 use crate::control::phase::Phase;
@@ -185,6 +185,7 @@ struct Loop {
     started: bool,
     hold: Option<Hold>,
     skipped_samples: u64,
+    skipped_frames: u64,
     last_sent: Command,
     tracked: Option<TrackedPad>,
 }
@@ -220,6 +221,7 @@ impl Loop {
             started: false,
             hold: None,
             skipped_samples: 0,
+            skipped_frames: 0,
             last_sent: Command::NEUTRAL,
             tracked: None,
         }
@@ -234,7 +236,17 @@ impl Loop {
                     return Ok(StopReason::Interrupted(signal as i32));
                 }
             }
-            let poll = io.source.next_frame(deadline).context("camera")?;
+            let poll = match io.source.next_frame(deadline) {
+                // One bad frame is not a dead camera: skip it, as a late frame would be.
+                Err(CameraError::Malformed { seq, reason }) => {
+                    self.skipped_frames += 1;
+                    if self.skipped_frames.is_power_of_two() {
+                        warn!(seq, %reason, skipped = self.skipped_frames, "frame skipped");
+                    }
+                    FramePoll::NotYet
+                }
+                other => other.context("camera")?,
+            };
             let seen = match poll {
                 FramePoll::Ended => return Ok(StopReason::StreamEnded),
                 FramePoll::NotYet => None,

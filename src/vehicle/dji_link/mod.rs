@@ -306,8 +306,9 @@ impl FrameSource for DjiFrames {
 fn check_size(frame: Frame, camera: &CameraModel) -> Result<FramePoll, CameraError> {
     let (w, h) = frame.image.dimensions();
     if (w, h) != (camera.width, camera.height) {
-        return Err(CameraError::Malformed {
-            seq: frame.seq,
+        // Every frame will be so: a wrong calibration, not a bad frame.
+        return Err(CameraError::Open {
+            source_name: "the DJI app's frames".into(),
             reason: format!(
                 "the app sent {w}x{h} images but the calibration is for {}x{}: calibrate on the images as received",
                 camera.width, camera.height
