@@ -40,6 +40,9 @@ pub enum CommandArgs {
     Experiment(ExperimentArgs),
     /// Write a printable pad (SVG, PDF or PNG by the file's extension) at exact physical scale.
     Pad(PadArgs),
+    /// Detect the markers and the pad in images (videos with `--features opencv`): one JSON line
+    /// per frame.
+    Detect(DetectArgs),
 }
 
 /// `pad`: a printable landing pad, the very drawing the simulator renders.
@@ -60,6 +63,29 @@ pub struct PadArgs {
     /// The file to write: .svg, .pdf or .png.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
+}
+
+/// `detect`: the markers and the pad in images (videos with the `opencv` feature), one JSON line
+/// per frame on stdout (the fields: README, `## detect`).
+#[derive(Debug, Clone, Args)]
+pub struct DetectArgs {
+    /// The fiducial system on the pad.
+    #[arg(long, value_enum)]
+    pub marker: fiducial::Kind,
+    /// The camera's calibration (ROS ost.yaml). Without it: the Spark's field of view at the
+    /// first image's size, a guess.
+    #[arg(long, value_name = "FILE")]
+    pub camera_calibration: Option<PathBuf>,
+    /// Side of the white pad at its widest, metres (the markers scale with it, as `pad --size`).
+    #[arg(long = "size", value_name = "METRES", default_value_t = crate::pad::DEFAULT_PAD_WIDTH_M, allow_negative_numbers = true)]
+    pub size_m: f64,
+    /// Write each frame as a PNG with the detections drawn into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub annotate: Option<PathBuf>,
+    /// Image files, directories (their images in name order), glob patterns, or videos
+    /// (.mp4 .avi .mkv .mov; feature `opencv`).
+    #[arg(value_name = "INPUT", required = true)]
+    pub inputs: Vec<String>,
 }
 
 /// `fly`: one landing.

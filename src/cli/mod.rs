@@ -3,6 +3,7 @@
 
 pub mod args;
 pub mod config;
+pub mod detect;
 pub mod experiment;
 pub mod fly;
 pub mod pad;
@@ -16,6 +17,9 @@ use crate::runner::StopReason;
 
 /// Exit code: the flight did not end on the pad.
 pub const EXIT_NOT_ON_PAD: u8 = 1;
+/// Exit code (`detect`): some frames could not be read; each was named on stderr, the others
+/// were printed.
+pub const EXIT_FRAMES_FAILED: u8 = 1;
 /// Exit code: bad usage or configuration.
 pub const EXIT_USAGE: u8 = 2;
 /// Exit code: the vehicle refused an operation.
@@ -66,6 +70,13 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
         CommandArgs::Pad(a) => {
             pad::write(a)?;
             Ok(ExitCode::SUCCESS)
+        }
+        CommandArgs::Detect(a) => {
+            let summary = detect::run(a)?;
+            Ok(match summary.failed {
+                0 => ExitCode::SUCCESS,
+                _ => ExitCode::from(EXIT_FRAMES_FAILED),
+            })
         }
     }
 }
