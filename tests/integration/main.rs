@@ -1,6 +1,7 @@
 //! The one integration-test binary: one module per area.
 
 mod cli;
+mod detect;
 mod dji_double;
 mod experiment;
 mod landing;
