@@ -1,5 +1,5 @@
-//! ROS `camera_calibration` YAML (`ost.yaml`) reader: turns a calibration file into a
-//! [`CameraModel`] (fiducials.md §0).
+//! ROS `camera_calibration` YAML (`ost.yaml`) reader and writer: turns a calibration file into a
+//! [`CameraModel`] and back (fiducials.md §0).
 //!
 //! Owns parsing and validation of the file; refuses anything the pinhole + plumb-bob model cannot
 //! represent (other distortion models, skew, a camera matrix whose last row is not `0 0 1`)
@@ -236,6 +236,40 @@ pub fn parse(text: &str, origin: &str) -> Result<CameraModel, CalibrationError> 
     })
 }
 
+/// The ROS `camera_calibration` YAML of `model`, which [`parse`] reads back to the same model.
+///
+/// The camera is not rectified: the rectification matrix is the identity and the projection
+/// matrix is `camera_matrix` with a zero fourth column. Values are written in Rust's shortest
+/// round-trip form, so every finite value reads back bit for bit.
+pub fn write(model: &CameraModel, camera_name: &str) -> String {
+    let (fx, fy, cx, cy) = (model.fx, model.fy, model.cx, model.cy);
+    let d = &model.distortion;
+    let k = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0];
+    let r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0];
+    // The name is quoted as JSON, which YAML reads as a double-quoted string.
+    let name = serde_json::to_string(camera_name).expect("a string always serialises");
+    format!(
+        "image_width: {}\nimage_height: {}\ncamera_name: {name}\n{}distortion_model: plumb_bob\n{}{}{}",
+        model.width,
+        model.height,
+        yaml_matrix("camera_matrix", 3, 3, &k),
+        yaml_matrix("distortion_coefficients", 1, 5, &[d.k1, d.k2, d.p1, d.p2, d.k3]),
+        yaml_matrix("rectification_matrix", 3, 3, &r),
+        yaml_matrix("projection_matrix", 3, 4, &p),
+    )
+}
+
+/// One `{rows, cols, data}` block.
+fn yaml_matrix(key: &str, rows: u32, cols: u32, data: &[f64]) -> String {
+    // `{:?}` is the shortest form that parses back exactly, with an exponent for tiny values.
+    let values: Vec<String> = data.iter().map(|v| format!("{v:?}")).collect();
+    format!(
+        "{key}:\n  rows: {rows}\n  cols: {cols}\n  data: [{}]\n",
+        values.join(", ")
+    )
+}
+
 /// Checks a matrix's declared shape against one of `shapes`, its value count and finiteness.
 fn check_matrix<'m>(
     origin: &str,
@@ -446,6 +480,21 @@ projection_matrix:
         assert!(e.contains("extra_key"), "{e}");
         let e = error(&VALID.replace("image_width: 960\n", ""));
         assert!(e.contains("image_width"), "{e}");
+    }
+
+    #[test]
+    fn written_files_read_back_to_the_same_model() {
+        let mut m = parse(VALID, "cam.yaml").expect("valid");
+        let text = write(&m, "spark");
+        assert_eq!(parse(&text, "written").expect("reads back"), m, "{text}");
+        // Awkward values: exponents, many digits, negative zero, and a name YAML would misread.
+        m.fx = 1.0 / 3.0 * 1e3;
+        m.distortion.k3 = 1e-300;
+        m.distortion.p1 = -0.0;
+        m.cy = 123456.78901234567;
+        let text = write(&m, "cam: \"left\" # 1");
+        assert_eq!(parse(&text, "written").expect("reads back"), m, "{text}");
+        assert!(text.contains("distortion_model: plumb_bob\n"), "{text}");
     }
 
     #[test]
