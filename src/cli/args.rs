@@ -40,6 +40,51 @@ pub enum CommandArgs {
     Experiment(ExperimentArgs),
     /// Write a printable pad (SVG, PDF or PNG by the file's extension) at exact physical scale.
     Pad(PadArgs),
+    /// Calibrate a camera from chessboard images: writes the ROS camera_calibration YAML that
+    /// `--calibration` reads (feature `opencv`).
+    Calibrate(CalibrateArgs),
+}
+
+/// `calibrate`: the camera model from images of a printed chessboard.
+#[derive(Debug, Clone, Args)]
+pub struct CalibrateArgs {
+    /// Inner corners of the board, COLSxROWS (a board of 10x7 squares has 9x6).
+    #[arg(long, value_name = "COLSxROWS", value_parser = BoardSize::parse)]
+    pub board: BoardSize,
+    /// Side of one printed square, metres.
+    #[arg(long = "square", value_name = "METRES")]
+    pub square_m: f64,
+    /// The YAML to write (default: stdout).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// The chessboard images (PNG, JPEG, WebP, PNM), all from one camera at one size.
+    #[arg(value_name = "IMAGES", required = true)]
+    pub images: Vec<PathBuf>,
+}
+
+/// A chessboard's inner-corner grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BoardSize {
+    /// Inner corners along a row.
+    pub cols: u32,
+    /// Inner corners along a column.
+    pub rows: u32,
+}
+
+impl BoardSize {
+    /// Parses `COLSxROWS`; OpenCV needs at least 3 inner corners each way.
+    ///
+    /// # Errors
+    /// Not two whole numbers of 3 to 100 joined by `x`.
+    pub fn parse(s: &str) -> Result<BoardSize, String> {
+        let bad = || format!("{s:?} is not COLSxROWS inner corners, each 3..=100 (e.g. 9x6)");
+        let (c, r) = s.split_once('x').ok_or_else(bad)?;
+        let n = |v: &str| v.parse::<u32>().ok().filter(|n| (3..=100).contains(n));
+        match (n(c), n(r)) {
+            (Some(cols), Some(rows)) => Ok(BoardSize { cols, rows }),
+            _ => Err(bad()),
+        }
+    }
 }
 
 /// `pad`: a printable landing pad, the very drawing the simulator renders.

@@ -2,6 +2,7 @@
 //! naming the file, flag or address; `main` maps them to exit codes.
 
 pub mod args;
+pub mod calibrate;
 pub mod config;
 pub mod experiment;
 pub mod fly;
@@ -65,6 +66,10 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
         }
         CommandArgs::Pad(a) => {
             pad::write(a)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        CommandArgs::Calibrate(a) => {
+            calibrate::run(a)?;
             Ok(ExitCode::SUCCESS)
         }
     }
