@@ -439,6 +439,9 @@ pub fn refine_candidates(
     (out, duplicate)
 }
 
+#[cfg(all(test, feature = "opencv"))]
+mod opencv_parity;
+
 #[cfg(test)]
 mod tests {
     use super::*;
