@@ -1,15 +1,8 @@
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use super::*;
 use crate::cli::args::BoardSize;
 use crate::cli::is_usage_error;
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fl-calibrate-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
-}
 
 fn args(images: Vec<PathBuf>, out: Option<PathBuf>) -> CalibrateArgs {
     CalibrateArgs {
@@ -24,14 +17,6 @@ fn usage_message(args: &CalibrateArgs) -> String {
     let e = run(args).expect_err("refused");
     assert!(is_usage_error(&e), "not a usage error: {e:#}");
     format!("{e:#}")
-}
-
-fn blank(dir: &Path, name: &str, w: u32, h: u32) -> PathBuf {
-    let path = dir.join(name);
-    image::GrayImage::from_pixel(w, h, image::Luma([128]))
-        .save(&path)
-        .expect("png");
-    path
 }
 
 #[test]
@@ -61,12 +46,29 @@ fn without_opencv_it_says_how_to_rebuild() {
 
 #[cfg(feature = "opencv")]
 mod with_opencv {
+    use std::path::Path;
+
     use nalgebra::Vector3;
 
     use super::*;
     use crate::camera::opencv::calibrate::chessboard::{fits_in_frame, render, BoardPose};
     use crate::camera::opencv::calibrate::Board;
     use crate::camera::{calib, CameraModel, Distortion};
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("fl-calibrate-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        dir
+    }
+
+    fn blank(dir: &Path, name: &str, w: u32, h: u32) -> PathBuf {
+        let path = dir.join(name);
+        image::GrayImage::from_pixel(w, h, image::Luma([128]))
+            .save(&path)
+            .expect("png");
+        path
+    }
 
     /// The camera the boards are rendered with: 640x480, a strong enough barrel distortion that
     /// ignoring it would move the corners several pixels.
