@@ -41,7 +41,7 @@ pub enum CommandArgs {
     /// Write a printable pad (SVG, PDF or PNG by the file's extension) at exact physical scale.
     Pad(PadArgs),
     /// Calibrate a camera from chessboard images: writes the ROS camera_calibration YAML that
-    /// `--calibration` reads (feature `opencv`).
+    /// `--camera-calibration` reads (feature `opencv`).
     Calibrate(CalibrateArgs),
 }
 

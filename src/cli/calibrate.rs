@@ -1,5 +1,6 @@
 //! `calibrate --board COLSxROWS --square METRES [--out FILE] IMAGES...`: fits the camera model to
-//! chessboard images and writes the ROS `camera_calibration` YAML that `--calibration` reads.
+//! chessboard images and writes the ROS `camera_calibration` YAML that `--camera-calibration`
+//! reads.
 //!
 //! Bad input (flags, an undecodable image, images of different sizes, too few boards) is a usage
 //! error (exit 2), naming the file. The report (boards found or not, RMS error) goes to stderr,
@@ -68,7 +69,7 @@ mod with_opencv {
         })?;
         report(&result);
         let yaml = calib::write(&result.model, CAMERA_NAME);
-        // The file must be one that `--calibration` accepts; a failure here is ours.
+        // The file must be one that `--camera-calibration` accepts; a failure here is ours.
         calib::parse(&yaml, "the calibration just made").context("internal error")?;
         match &args.out {
             Some(path) => {
