@@ -139,3 +139,29 @@ fn rtsp_passwords_stay_out_of_messages() {
     );
     assert_eq!(redact_password("rtsp://me@host/x"), "rtsp://me@host/x");
 }
+
+#[test]
+fn a_gstreamer_pipeline_delivers_frames_then_its_end_is_an_io_error() {
+    // Five test-pattern frames at 64x48, then the pipeline ends: a live source that stops.
+    let pipeline =
+        "gst:videotestsrc num-buffers=5 ! video/x-raw,width=64,height=48,framerate=50/1 \
+                    ! videoconvert ! appsink";
+    let spec = CameraSpec::parse(pipeline).expect("a valid spec");
+    let clock = MonotonicClock::start();
+    let mut source = open(&spec, model(64, 48), clock).expect("GStreamer opens the test pattern");
+    let far = clock.now() + Duration::from_secs(10);
+    let mut frames = 0;
+    let e = loop {
+        match source.next_frame(far) {
+            Ok(FramePoll::Frame(f)) => {
+                assert_eq!(f.image.dimensions(), (64, 48));
+                frames += 1;
+            }
+            Ok(other) => panic!("{other:?}"),
+            Err(e) => break e,
+        }
+    };
+    assert!(frames >= 1, "no frame before the end");
+    assert!(matches!(e, CameraError::Io { .. }), "{e:?}");
+    assert!(e.to_string().starts_with("gst:videotestsrc"), "{e}");
+}
