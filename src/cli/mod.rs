@@ -2,6 +2,7 @@
 //! naming the file, flag or address; `main` maps them to exit codes.
 
 pub mod args;
+pub mod calibrate;
 pub mod config;
 pub mod detect;
 pub mod experiment;
@@ -77,6 +78,10 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
                 0 => ExitCode::SUCCESS,
                 _ => ExitCode::from(EXIT_FRAMES_FAILED),
             })
+        }
+        CommandArgs::Calibrate(a) => {
+            calibrate::run(a)?;
+            Ok(ExitCode::SUCCESS)
         }
     }
 }
