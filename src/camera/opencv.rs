@@ -139,6 +139,33 @@ fn open_file(path: &Path) -> Result<Opened, CameraError> {
     Ok((name, capture, Pace::Replay { period }))
 }
 
+/// Every frame of a video file, in order, as fast as it decodes, of whatever size: offline
+/// reading (`detect`), where no frame may be skipped. `each` gets the frame index and the grey
+/// image; a decode error of one frame goes to `each_error` and reading goes on.
+///
+/// # Errors
+/// A file that cannot be opened, named.
+pub fn read_video(
+    path: &Path,
+    mut each: impl FnMut(u64, GrayImage) -> anyhow::Result<()>,
+    mut each_error: impl FnMut(u64, String),
+) -> anyhow::Result<u64> {
+    let (_, capture, _) = open_file(path)?;
+    let mut grabber = OpenCvGrabber::new(capture);
+    let mut index = 0;
+    while grabber
+        .grab()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+    {
+        match grabber.retrieve(GrayImage::new(0, 0)) {
+            Ok(image) => each(index, image)?,
+            Err(e) => each_error(index, e),
+        }
+        index += 1;
+    }
+    Ok(index)
+}
+
 /// Opens `target` with one backend; `name` is what errors call it.
 fn open_capture(
     name: &str,

@@ -165,3 +165,21 @@ fn a_gstreamer_pipeline_delivers_frames_then_its_end_is_an_io_error() {
     assert!(matches!(e, CameraError::Io { .. }), "{e:?}");
     assert!(e.to_string().starts_with("gst:videotestsrc"), "{e}");
 }
+
+#[test]
+fn read_video_gives_every_frame_unpaced_whatever_its_size() {
+    let path = write_video("offline", 80, 60);
+    let mut seen = Vec::new();
+    let n = super::read_video(
+        &path,
+        |i, image| {
+            seen.push((i, image.dimensions()));
+            Ok(())
+        },
+        |i, e| panic!("frame {i}: {e}"),
+    )
+    .expect("reads");
+    assert_eq!(n, 5);
+    assert_eq!(seen, (0..5).map(|i| (i, (80, 60))).collect::<Vec<_>>());
+    let _ = std::fs::remove_file(&path);
+}

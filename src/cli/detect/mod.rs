@@ -217,41 +217,24 @@ impl<'a> Session<'a> {
 
     #[cfg(feature = "opencv")]
     fn video(&mut self, path: &Path) -> anyhow::Result<()> {
-        use crate::camera::spec::CameraSpec;
-        use crate::camera::{CameraError, FramePoll};
-        use crate::clock::{Clock, MonotonicClock};
-        let clock = MonotonicClock::start();
-        let model = self
-            .pipeline
-            .as_ref()
-            .map_or_else(CameraModel::spark, |p| p.camera.clone());
-        let spec = CameraSpec::File(path.to_path_buf());
-        let mut source = match crate::camera::open(&spec, model, clock) {
-            Ok(s) => s,
-            Err(e) => {
-                self.fail(&format!("{}: {e}", path.display()));
-                return Ok(());
-            }
-        };
-        let mut index = 0;
-        loop {
-            let deadline = clock.now() + std::time::Duration::from_secs(10);
-            match source.next_frame(deadline) {
-                Ok(FramePoll::Frame(f)) => {
-                    self.frame(path, Some(index), f.image, f.capture_time)?
-                }
-                Ok(FramePoll::NotYet) => continue,
-                Ok(FramePoll::Ended) => return Ok(()),
-                Err(e @ CameraError::Malformed { .. }) => {
-                    self.fail(&format!("{}: {e}", path.display()))
-                }
-                Err(e) => {
-                    self.fail(&format!("{}: {e}", path.display()));
-                    return Ok(());
-                }
-            }
-            index += 1;
+        // Every frame, unpaced: offline detection skips none (a live camera source would).
+        let mut failures = Vec::new();
+        let result = crate::camera::opencv::read_video(
+            path,
+            // Capture times only order the frames for the pose stage's temporal choice.
+            |index, image| {
+                let t = Timestamp::from_secs_f64(index as f64 / 30.0);
+                self.frame(path, Some(index), image, t)
+            },
+            |index, e| failures.push(format!("{} frame {index}: {e}", path.display())),
+        );
+        for f in failures {
+            self.fail(&f);
         }
+        if let Err(e) = result {
+            self.fail(&format!("{e:#}"));
+        }
+        Ok(())
     }
 
     fn fail(&mut self, reason: &str) {
