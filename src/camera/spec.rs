@@ -179,6 +179,17 @@ mod tests {
         assert!(CameraSpec::parse("file:a.mp4").unwrap().needs_opencv());
     }
 
+    proptest::proptest! {
+        #[test]
+        fn any_text_parses_or_is_refused_and_accepted_specs_print_back(
+            s in "(synthetic|images:|v4l2:|gst:|file:|rtsp://)?[ -~]{0,40}"
+        ) {
+            if let Ok(spec) = CameraSpec::parse(&s) {
+                proptest::prop_assert_eq!(CameraSpec::parse(&spec.to_string()).unwrap(), spec);
+            }
+        }
+    }
+
     #[test]
     fn malformed_values_are_named_with_the_forms() {
         for bad in [

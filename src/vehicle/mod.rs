@@ -133,6 +133,18 @@ pub enum VehicleError {
     },
 }
 
+/// Checks a backend setting `table.name = v` against [min, max] (NaN is out of range).
+///
+/// # Errors
+/// The setting named, with its range.
+pub fn check_setting(table: &str, name: &str, v: f64, min: f64, max: f64) -> Result<(), String> {
+    if v.is_finite() && v >= min && v <= max {
+        Ok(())
+    } else {
+        Err(format!("{table}.{name} = {v} must be in [{min}, {max}]"))
+    }
+}
+
 /// The vehicle backends. Also the CLI's `--backend` values.
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,

@@ -58,13 +58,8 @@ impl DjiLinkConfig {
     /// # Errors
     /// The first field out of range, named, with its range.
     pub fn validate(&self) -> Result<(), String> {
-        let within = |name: &str, v: f64, min: f64, max: f64| {
-            if v.is_finite() && v >= min && v <= max {
-                Ok(())
-            } else {
-                Err(format!("dji_link.{name} = {v} must be in [{min}, {max}]"))
-            }
-        };
+        let within =
+            |name, v, min, max| crate::vehicle::check_setting("dji_link", name, v, min, max);
         within(
             "max_frame_bytes",
             self.max_frame_bytes as f64,

@@ -47,13 +47,8 @@ impl MavlinkConfig {
     /// # Errors
     /// The first field out of range, named, with its range.
     pub fn validate(&self) -> Result<(), String> {
-        let within = |name: &str, v: f64, min: f64, max: f64| {
-            if v.is_finite() && v >= min && v <= max {
-                Ok(())
-            } else {
-                Err(format!("mavlink.{name} = {v} must be in [{min}, {max}]"))
-            }
-        };
+        let within =
+            |name, v, min, max| crate::vehicle::check_setting("mavlink", name, v, min, max);
         // Below two ticks of the writer a fresh command could be zeroed between ticks.
         within("command_stale_s", self.command_stale_s, 0.1, 2.0)?;
         within("heartbeat_timeout_s", self.heartbeat_timeout_s, 1.0, 30.0)?;
