@@ -291,7 +291,9 @@ fn a_payload_that_is_neither_webp_nor_a_word_resets_and_a_broken_webp_too() {
     p.frame(b"some_new_word");
     p.frame(b"");
     p.frame(b"search");
-    std::thread::sleep(Duration::from_millis(200));
+    // Frames are read in order: once this image is in, the three before it were handled.
+    p.frame(&webp(64, 48));
+    assert!(until(Duration::from_secs(3), || v.counters().images == 1));
     assert_eq!(v.counters().invalid_frames, 2);
     assert!(v.running.link.lock().image.is_some());
 }
