@@ -2,8 +2,17 @@
 //! marker before every frame) and tracking (the search starts at the marker's last position),
 //! per variant. Ids `detect/<kind>/960x720/full` and `.../track`, plus `.../empty` for a full
 //! search of a frame with no pad in view.
+//!
+//! `detect/whycode/960x720/frames24/{full,track}`: the mean per frame over 24 frames of the
+//! single-marker pad (8 views of a landing, each on a dark, the default and a bright floor: the
+//! simulator's floor gains 0.6, 1.0 and 1.4). These are the frames `benches/whycode_vs_original.sh`
+//! gives the original C++ too: with `WHYCODE_FRAMES_DIR=DIR` set, the bench first writes them
+//! there as `frame_NN.pgm`.
 
 mod scene;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use fiducial_lander::camera::CameraModel;
@@ -11,8 +20,26 @@ use fiducial_lander::fiducial::whycode::WhycodeDetector;
 use fiducial_lander::fiducial::{Detector, Kind};
 use fiducial_lander::pad::{Pad, PadConfig};
 use fiducial_lander::sim::render::{RenderOptions, Renderer};
+use fiducial_lander::types::Frame;
 use nalgebra::Point3;
 use scene::frame_of;
+
+/// The simulator's floor gains: its darkest, the default and its brightest floor
+/// (`sim::pipeline::FLOOR_GAIN_RANGE`).
+const FLOOR_GAINS: [f32; 3] = [0.6, 1.0, 1.4];
+
+/// Eye positions (east, north, up, metres) looking at the pad's centre, from the approach to the
+/// last metre of the descent.
+const LANDING_EYES: [[f64; 3]; 8] = [
+    [0.1, -1.2, 1.2],
+    [0.0, -2.5, 2.0],
+    [0.3, -0.6, 3.0],
+    [0.05, -0.1, 1.5],
+    [0.0, -0.3, 0.8],
+    [-0.5, -1.0, 2.5],
+    [0.2, -3.0, 2.5],
+    [0.02, -0.1, 0.6],
+];
 
 fn detect(c: &mut Criterion) {
     let camera = CameraModel::spark();
@@ -64,6 +91,81 @@ fn detect(c: &mut Criterion) {
             })
         });
     }
+    frames24(c, &camera, &size);
+}
+
+/// The 24 landing frames of the single-marker pad, dark floor first.
+fn landing_frames(camera: &CameraModel, pad: &Pad) -> Vec<Frame> {
+    let mut frames = Vec::with_capacity(FLOOR_GAINS.len() * LANDING_EYES.len());
+    for floor_gain in FLOOR_GAINS {
+        let options = RenderOptions {
+            floor_gain,
+            ..RenderOptions::default()
+        };
+        let mut renderer = Renderer::new(camera.clone(), options, 1);
+        for [e, n, u] in LANDING_EYES {
+            let eye = Point3::new(e, n, u);
+            frames.push(frame_of(&mut renderer, pad, eye, Point3::origin()));
+        }
+    }
+    frames
+}
+
+fn write_frames(dir: &Path, frames: &[Frame]) {
+    std::fs::create_dir_all(dir).expect("WHYCODE_FRAMES_DIR can be created");
+    for (i, f) in frames.iter().enumerate() {
+        let path = dir.join(format!("frame_{i:02}.pgm"));
+        f.image.save(&path).expect("the frame can be written");
+    }
+}
+
+/// Mean time per frame over the 24 frames, one detector per frame.
+fn frames24(c: &mut Criterion, camera: &CameraModel, size: &str) {
+    let kind = Kind::WhycodeOrig;
+    let pad = Pad::new(kind, &PadConfig::default()).expect("valid pad");
+    let frames = landing_frames(camera, &pad);
+    if let Some(dir) = std::env::var_os("WHYCODE_FRAMES_DIR") {
+        write_frames(Path::new(&dir), &frames);
+    }
+    let mut out = Vec::with_capacity(8);
+    let mut dets: Vec<WhycodeDetector> = frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let mut det = WhycodeDetector::new(kind, camera, pad.markers()).expect("builds");
+            out.clear();
+            det.detect(f, &mut out).expect("right size");
+            assert_eq!(out.len(), 1, "landing frame {i} must be detected");
+            det
+        })
+        .collect();
+    let per_frame = |total: Duration| total / frames.len() as u32;
+    let id = format!("detect/{kind}/{size}/frames24");
+    c.bench_function(&format!("{id}/full"), |b| {
+        b.iter_custom(|iters| {
+            let started = Instant::now();
+            for _ in 0..iters {
+                for (det, f) in dets.iter_mut().zip(&frames) {
+                    det.reset();
+                    out.clear();
+                    det.detect(f, &mut out).expect("right size");
+                }
+            }
+            per_frame(started.elapsed())
+        })
+    });
+    c.bench_function(&format!("{id}/track"), |b| {
+        b.iter_custom(|iters| {
+            let started = Instant::now();
+            for _ in 0..iters {
+                for (det, f) in dets.iter_mut().zip(&frames) {
+                    out.clear();
+                    det.detect(f, &mut out).expect("right size");
+                }
+            }
+            per_frame(started.elapsed())
+        })
+    });
 }
 
 criterion_group!(benches, detect);

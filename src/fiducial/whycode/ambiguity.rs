@@ -67,7 +67,6 @@ pub fn radial_edges(
     ring: &RingSamples,
     bits: u32,
 ) -> RadialEdges {
-    let n = ring.binary.len() as f64;
     let cells = 2 * bits as usize;
     let (mut count, mut sum, mut sum_sq) = (0u32, 0.0f64, 0.0f64);
     for a in 0..cells {
@@ -77,13 +76,13 @@ pub fn radial_edges(
         } else {
             RADIAL_SCALE_BRIGHT
         };
-        let tau = 2.0 * std::f64::consts::PI * pos as f64 / n;
+        let (sin_tau, cos_tau) = ring.sin_cos(pos);
         let mut first_bright = false;
         let mut edge: Option<usize> = None;
         let mut outside = false;
         for j in 0..RADIAL_SAMPLES {
             let sigma = scale - 0.25 + j as f64 * (0.5 / RADIAL_SAMPLES as f64);
-            let (x, y) = ellipse.point(tau, sigma);
+            let (x, y) = ellipse.point_at(sin_tau, cos_tau, sigma);
             let Some(g) = img.bilinear(x, y) else {
                 outside = true;
                 break;

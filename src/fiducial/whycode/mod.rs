@@ -23,6 +23,7 @@ pub mod necklace;
 pub mod orientation;
 pub mod ring;
 pub mod segment;
+pub mod threshold;
 
 use nalgebra::{Point2, UnitQuaternion, Vector3};
 
@@ -32,6 +33,7 @@ use self::necklace::Necklace;
 use self::orientation::marker_rotation;
 use self::ring::{decode, GreyView, RingSamples, SampleEllipse};
 use self::segment::{threshold_after_failure, Blob, SegmentParams, Segmenter};
+use self::threshold::{seeded, GreyHistogram};
 use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec};
 use crate::camera::CameraModel;
 use crate::geometry::bundle::circle::MIN_PLANE_MEMBERS;
@@ -43,7 +45,8 @@ use crate::types::Frame;
 pub const UNKNOWN_ID: u32 = 0;
 /// Margin around an accepted marker's disc that later searches treat as white, pixels (§4.4).
 pub const CLAIM_MARGIN_PX: f64 = 2.0;
-/// Initial threshold of every tracked marker (§4.1), grey levels.
+/// The threshold sweep's first value (§4.1, §4.2), grey levels: full searches start from the
+/// frame's histogram shifted by the sweep's value minus this ([`threshold::seeded`]).
 pub const INITIAL_THRESHOLD: u16 = 128;
 /// Extra full searches per frame for markers that are not on the pad (or whose id failed to
 /// decode), so that a foreign marker cannot hide the pad's markers behind it.
@@ -86,8 +89,11 @@ struct Slot {
     valid: bool,
     x: f64,
     y: f64,
+    /// The tracking search's threshold, from the last success (§4.2).
     threshold: u16,
+    /// The sweep's failures since the last success and its current value (§4.2).
     num_failed: u32,
+    swept: u16,
     id: u32,
     theta0_rad: f64,
     prev_normal: Option<Vector3<f64>>,
@@ -101,6 +107,7 @@ impl Slot {
             y: 0.0,
             threshold: INITIAL_THRESHOLD,
             num_failed: 0,
+            swept: INITIAL_THRESHOLD,
             id: UNKNOWN_ID,
             theta0_rad: 0.0,
             prev_normal: None,
@@ -140,6 +147,9 @@ pub struct WhycodeDetector {
     config: WhycodeConfig,
     necklace: Necklace,
     segmenter: Segmenter,
+    histogram: GreyHistogram,
+    /// This frame's histogram threshold, counted at its first full search.
+    frame_start_threshold: Option<u16>,
     claimed: Vec<u8>,
     claimed_rects: Vec<(usize, usize, usize, usize)>,
     slots: Vec<Slot>,
@@ -244,6 +254,8 @@ impl WhycodeDetector {
             markers: markers.to_vec(),
             necklace,
             segmenter: Segmenter::new(camera.width, camera.height),
+            histogram: GreyHistogram::default(),
+            frame_start_threshold: None,
             claimed: vec![0; len],
             claimed_rects: Vec::with_capacity(markers.len() + MAX_FOREIGN_PER_FRAME + 1),
             slots: vec![Slot::new(); markers.len()],
@@ -257,8 +269,8 @@ impl WhycodeDetector {
         })
     }
 
-    /// Forgets every tracked marker (the next frame runs full searches from the initial
-    /// threshold).
+    /// Forgets every tracked marker (the next frame runs full searches from its histogram's
+    /// threshold, [`threshold`]).
     pub fn reset(&mut self) {
         for s in &mut self.slots {
             *s = Slot::new();
@@ -305,6 +317,17 @@ impl WhycodeDetector {
         self.claimed_rects.push((x0, y0, x1, y1));
     }
 
+    /// The frame's histogram threshold, counted once per frame and only for a full search.
+    fn start_threshold(&mut self, grey: &[u8]) -> u16 {
+        if let Some(t) = self.frame_start_threshold {
+            return t;
+        }
+        self.histogram.count(grey, self.camera.width as usize);
+        let t = self.histogram.start_threshold();
+        self.frame_start_threshold = Some(t);
+        t
+    }
+
     /// One search for slot `s`, tracking from its last position when `track`.
     fn attempt(&mut self, grey: &[u8], s: usize, track: bool) -> Attempt {
         let w = self.camera.width as usize;
@@ -313,22 +336,46 @@ impl WhycodeDetector {
             let (x, y) = (slot.x.max(0.0) as usize, slot.y.max(0.0) as usize);
             y * w + x
         });
-        let outcome = self.segmenter.search(
-            grey,
-            &self.claimed,
-            slot.threshold,
-            start,
-            &self.config.segment,
-        );
-        let Some(blob) = outcome.blob else {
+        let threshold = if track {
+            slot.threshold
+        } else {
+            seeded(self.start_threshold(grey), slot.swept)
+        };
+        // Nothing claimed yet this frame: the search need not read the mask.
+        let claimed = (!self.claimed_rects.is_empty()).then_some(&self.claimed[..]);
+        let outcome = self
+            .segmenter
+            .search(grey, claimed, threshold, start, &self.config.segment);
+        let Some(mut blob) = outcome.blob else {
             let slot = &mut self.slots[s];
-            slot.threshold = threshold_after_failure(&mut slot.num_failed);
+            slot.swept = threshold_after_failure(&mut slot.num_failed);
             slot.valid = false;
             return Attempt::NotFound;
         };
-        self.slots[s].threshold = ((blob.outer_mean + blob.inner_mean) / 2.0) as u16;
-        self.claim(&blob);
-        match self.process(grey, &blob, s, track) {
+        if !track {
+            // The histogram's threshold sits low between ink and floor, which shrinks the disc
+            // by a fraction of its edge blur (2 % of a 30 px marker's size); measure it again at
+            // its own mid-grey threshold (§4.2), as tracking will, from its centre.
+            let mid = ((blob.outer_mean + blob.inner_mean) / 2.0) as u16;
+            let centre = blob.y as usize * w + blob.x as usize;
+            let again =
+                self.segmenter
+                    .search(grey, claimed, mid, Some(centre), &self.config.segment);
+            if let Some(b) = again.blob {
+                blob = b;
+            }
+        }
+        let slot = &mut self.slots[s];
+        slot.threshold = ((blob.outer_mean + blob.inner_mean) / 2.0) as u16;
+        slot.num_failed = 0;
+        slot.swept = INITIAL_THRESHOLD;
+        let member = self.process(grey, &blob, s, track);
+        // A later search this frame must not find this blob again; with a single marker on the
+        // pad an accepted one ends the frame's searches, so its claim would never be read.
+        if member.is_none() || self.markers.len() > 1 {
+            self.claim(&blob);
+        }
+        match member {
             Some(member) => {
                 let slot = &mut self.slots[s];
                 slot.valid = true;
@@ -496,6 +543,7 @@ impl Detector for WhycodeDetector {
             });
         }
         let grey: &[u8] = frame.image.as_raw();
+        self.frame_start_threshold = None;
         self.clear_claims();
         self.members.clear();
         // 1. Re-track every marker that was valid last frame.

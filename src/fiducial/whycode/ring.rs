@@ -31,7 +31,8 @@ impl GreyView<'_> {
         if !(x >= 0.0 && y >= 0.0) {
             return None;
         }
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        // Truncation is the floor here: both are non-negative.
+        let (x0, y0) = (x as usize, y as usize);
         if x0 + 1 >= self.width || y0 + 1 >= self.height {
             return None;
         }
@@ -67,6 +68,12 @@ impl SampleEllipse {
     #[inline]
     pub fn point(&self, tau: f64, sigma: f64) -> (f64, f64) {
         let (s, c) = tau.sin_cos();
+        self.point_at(s, c, sigma)
+    }
+
+    /// [`SampleEllipse::point`] from `sin τ` and `cos τ`.
+    #[inline]
+    pub fn point_at(&self, s: f64, c: f64, sigma: f64) -> (f64, f64) {
         let k = RING_KAPPA * sigma;
         (
             self.u + k * (self.m0 * c * self.v0 + self.m1 * s * self.v1),
@@ -92,6 +99,12 @@ pub struct RingSamples {
     pub max_idx: usize,
     /// Half-cell width, samples.
     pub seg_w: usize,
+    /// `sin τ`, `cos τ` of every sample's parameter: the ring is sampled at the same N angles
+    /// every frame, so their sines are computed once.
+    sin_cos: Vec<(f64, f64)>,
+    /// `cos`, `sin` of every sample's edge phase `2π·a/seg_w`, for `phase_seg_w`.
+    phase_cos_sin: Vec<(f64, f64)>,
+    phase_seg_w: usize,
 }
 
 impl RingSamples {
@@ -105,7 +118,25 @@ impl RingSamples {
             circular_variance: 1.0,
             max_idx: 0,
             seg_w: 1,
+            sin_cos: (0..n_samples)
+                .map(|a| (2.0 * PI * a as f64 / n_samples as f64).sin_cos())
+                .collect(),
+            phase_cos_sin: vec![(0.0, 0.0); n_samples],
+            phase_seg_w: 0,
         }
+    }
+
+    /// Fills the edge-phase table for half-cells `seg_w` samples wide (once per detector: the
+    /// bit count is fixed).
+    fn edge_phases(&mut self, seg_w: usize) {
+        if self.phase_seg_w == seg_w {
+            return;
+        }
+        for (a, cs) in self.phase_cos_sin.iter_mut().enumerate() {
+            let phase = 2.0 * PI * a as f64 / seg_w as f64;
+            *cs = (phase.cos(), phase.sin());
+        }
+        self.phase_seg_w = seg_w;
     }
 
     /// Samples the ring on `ellipse` and computes the edges and phase for `bits` bits (§5.1).
@@ -114,8 +145,8 @@ impl RingSamples {
         let n = self.values.len();
         let mut sum = 0.0f64;
         for a in 0..n {
-            let tau = 2.0 * PI * a as f64 / n as f64;
-            let (x, y) = ellipse.point(tau, 2.0);
+            let (s, c) = self.sin_cos[a];
+            let (x, y) = ellipse.point_at(s, c, 2.0);
             match img.bilinear(x, y) {
                 Some(g) => {
                     self.values[a] = g;
@@ -129,14 +160,15 @@ impl RingSamples {
             self.binary[a] = u8::from(self.values[a] > self.mean);
         }
         self.seg_w = ((n / bits as usize) / 2).max(1);
+        self.edge_phases(self.seg_w);
         let seg_w = self.seg_w as f64;
         let (mut sx, mut sy, mut count) = (0.0f64, 0.0f64, 0u32);
         for a in 0..n {
             let prev = if a == 0 { n - 1 } else { a - 1 };
             if self.binary[a] != self.binary[prev] {
-                let phase = 2.0 * PI * a as f64 / seg_w;
-                sx += phase.cos();
-                sy += phase.sin();
+                let (c, s) = self.phase_cos_sin[a];
+                sx += c;
+                sy += s;
                 count += 1;
             }
         }
@@ -150,6 +182,12 @@ impl RingSamples {
         let idx = sy.atan2(sx) / (2.0 * PI) * seg_w + (self.seg_w / 2) as f64;
         self.max_idx = (idx.trunc().max(0.0) as usize).min(self.seg_w);
         true
+    }
+
+    /// `sin τ`, `cos τ` of sample `a`'s parameter `τ = 2π·a/N`.
+    #[inline]
+    pub fn sin_cos(&self, a: usize) -> (f64, f64) {
+        self.sin_cos[a]
     }
 
     /// The binarised value at the centre of half-cell `a` (0..2n).

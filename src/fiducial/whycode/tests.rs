@@ -495,3 +495,99 @@ fn tracking_follows_a_moving_marker() {
         assert!(det.slots[0].valid, "tracked after step {step}");
     }
 }
+
+/// The simulator's darkest and brightest floors (`sim::pipeline::FLOOR_GAIN_RANGE`) and the
+/// default one.
+const FLOOR_GAINS: [f32; 3] = [0.6, 1.0, 1.4];
+
+/// Issue 13: the first full search of a frame starts at its histogram's threshold, below the
+/// floor's grey whether the floor is dark or bright, and finds the marker there (one detect
+/// call after a reset makes a single search for a single-marker pad: a miss would end it).
+#[test]
+fn issue_13_histogram_threshold_finds_the_marker_on_dark_and_bright_floors() {
+    use crate::sim::ground::GROUND_MEAN_REFLECTANCE;
+    use crate::sim::render::{RenderOptions, Renderer};
+    let camera = CameraModel::spark();
+    let art = WhycodeArt::new(17, 8, pad_diameter_m()).expect("valid id");
+    let pad = single_pad(Kind::WhycodeOrig, 17);
+    let mut rng = StdRng::seed_from_u64(13);
+    for floor_gain in FLOOR_GAINS {
+        let options = RenderOptions {
+            floor_gain,
+            ..RenderOptions::default()
+        };
+        let floor_grey = options.exposure * GROUND_MEAN_REFLECTANCE * floor_gain;
+        let mut ren = Renderer::new(camera.clone(), options, 17);
+        let mut det =
+            WhycodeDetector::new(Kind::WhycodeOrig, &camera, &[spec_for(&art)]).expect("builds");
+        for (dist, tilt_deg) in [(1.0, 10.0), (2.0, 40.0), (3.5, 20.0)] {
+            let t = Vector3::new(0.1 * dist, -0.05 * dist, dist);
+            let truth = marker_pose(t, f64::to_radians(tilt_deg), 0.7, 0.3);
+            let f = render_view(&mut ren, &pad, &truth, &mut rng);
+            let case = format!("floor gain {floor_gain}, {dist} m, {tilt_deg} deg");
+            det.reset();
+            let mut out = Vec::new();
+            det.detect(&f, &mut out).expect("right size");
+            assert_eq!(
+                out.len(),
+                1,
+                "{case}: not found at the histogram's threshold"
+            );
+            assert_eq!(out[0].id, 17, "{case}");
+            let pos = out[0].pose_candidates[0].translation_m - t;
+            assert!(pos.norm() < POSITION_TOL_FRACTION * dist, "{case}: {pos}");
+            // It was the histogram's threshold, and it lay below the floor's grey.
+            let start = det.frame_start_threshold.expect("a full search ran");
+            assert!(
+                (start as f32) < floor_grey - 15.0,
+                "{case}: threshold {start} vs floor {floor_grey}"
+            );
+        }
+    }
+}
+
+/// Issue 13: a flooded frame (the marker lost over a floor of one dark grey) leaves its labels
+/// behind in the segmenter; the next frames' detections must equal a fresh detector's.
+#[test]
+fn issue_13_labels_do_not_leak_between_frames() {
+    let camera = CameraModel::spark();
+    let art = WhycodeArt::new(5, 8, pad_diameter_m()).expect("valid id");
+    let pad = single_pad(Kind::WhycodeOrig, 5);
+    let mut rng = StdRng::seed_from_u64(31);
+    let mut ren = spark_renderer(2.0);
+    let truth = marker_pose(Vector3::new(0.05, 0.02, 1.2), 0.4, 0.2, 0.9);
+    let seen = render_view(&mut ren, &pad, &truth, &mut rng);
+    let grey_floor = frame_of(
+        image::GrayImage::from_pixel(camera.width, camera.height, image::Luma([40])),
+        2,
+    );
+    let fresh_obs = |f: &Frame| {
+        let mut det =
+            WhycodeDetector::new(Kind::WhycodeOrig, &camera, &[spec_for(&art)]).expect("builds");
+        let mut out = Vec::new();
+        det.detect(f, &mut out).expect("right size");
+        out
+    };
+    let expected = fresh_obs(&seen);
+    assert_eq!(expected.len(), 1);
+    let mut det =
+        WhycodeDetector::new(Kind::WhycodeOrig, &camera, &[spec_for(&art)]).expect("builds");
+    for round in 0..3 {
+        let mut out = Vec::new();
+        // Lost: the grey frame floods at every threshold above 40.
+        for _ in 0..3 {
+            out.clear();
+            det.detect(&grey_floor, &mut out).expect("right size");
+            assert!(out.is_empty());
+        }
+        det.reset();
+        out.clear();
+        det.detect(&seen, &mut out).expect("right size");
+        assert_eq!(out.len(), 1, "round {round}");
+        assert_eq!(
+            out[0].image_points, expected[0].image_points,
+            "round {round}"
+        );
+        assert_eq!(out[0].id, expected[0].id);
+    }
+}
