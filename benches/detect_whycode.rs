@@ -111,12 +111,24 @@ fn landing_frames(camera: &CameraModel, pad: &Pad) -> Vec<Frame> {
     frames
 }
 
-fn write_frames(dir: &Path, frames: &[Frame]) {
+/// Writes the frames as binary PGM (`P5`) and, in `scene.txt`, what a driver of another
+/// implementation needs: the marker's diameter in metres and the pinhole `fx fy cx cy` in pixels.
+fn write_frames(dir: &Path, frames: &[Frame], camera: &CameraModel, pad: &Pad) {
     std::fs::create_dir_all(dir).expect("WHYCODE_FRAMES_DIR can be created");
     for (i, f) in frames.iter().enumerate() {
-        let path = dir.join(format!("frame_{i:02}.pgm"));
-        f.image.save(&path).expect("the frame can be written");
+        let mut pgm = format!("P5\n{} {}\n255\n", f.image.width(), f.image.height()).into_bytes();
+        pgm.extend_from_slice(f.image.as_raw());
+        std::fs::write(dir.join(format!("frame_{i:02}.pgm")), pgm).expect("frame written");
     }
+    let scene = format!(
+        "{} {} {} {} {}\n",
+        pad.markers()[0].size_m,
+        camera.fx,
+        camera.fy,
+        camera.cx,
+        camera.cy
+    );
+    std::fs::write(dir.join("scene.txt"), scene).expect("scene.txt written");
 }
 
 /// Mean time per frame over the 24 frames, one detector per frame.
@@ -125,7 +137,7 @@ fn frames24(c: &mut Criterion, camera: &CameraModel, size: &str) {
     let pad = Pad::new(kind, &PadConfig::default()).expect("valid pad");
     let frames = landing_frames(camera, &pad);
     if let Some(dir) = std::env::var_os("WHYCODE_FRAMES_DIR") {
-        write_frames(Path::new(&dir), &frames);
+        write_frames(Path::new(&dir), &frames, camera, &pad);
     }
     let mut out = Vec::with_capacity(8);
     let mut dets: Vec<WhycodeDetector> = frames

@@ -151,17 +151,6 @@ struct Span {
     x1: u16,
 }
 
-/// A stack entry: the pixel's column and row, so that the fill never divides by the width.
-#[inline(always)]
-fn pack(x: u32, y: u32) -> u32 {
-    (y << 16) | x
-}
-
-#[inline(always)]
-fn unpack(e: u32) -> (u32, u32) {
-    (e & 0xffff, e >> 16)
-}
-
 /// The index of the first pixel in `from..to` darker than `threshold`.
 #[inline]
 fn next_dark(grey: &[u8], from: usize, to: usize, threshold: u16) -> Option<usize> {
@@ -186,8 +175,9 @@ pub struct Segmenter {
     width: usize,
     height: usize,
     labels: Vec<u32>,
-    /// Seeds of the fill still to extend; each labels a new pixel, so it never holds more.
-    stack: Vec<u32>,
+    /// Labelled runs of the fill still to extend; each labels new pixels, so it never holds more
+    /// than the image's.
+    stack: Vec<Span>,
     /// The current candidate's spans: the outer segment's, then the inner's.
     spans: Vec<Span>,
     /// Labels below this are unclassified; the current search's labels start at it.
@@ -221,7 +211,7 @@ impl Segmenter {
             width: w,
             height: h,
             labels: vec![0; w * h],
-            stack: vec![0; w * h],
+            stack: vec![Span::default(); w * h],
             spans: vec![Span::default(); w * h],
             base: 1,
             next_label: 1,
@@ -463,14 +453,20 @@ impl Segmenter {
         };
         let labels = &mut self.labels[..];
         labels[seed] = id;
-        self.stack[0] = pack(sx, sy);
+        self.stack[0] = Span {
+            y: sy as u16,
+            x0: sx as u16,
+            x1: sx as u16,
+        };
         let mut top = 1;
         let mut n_spans = first;
         while top > 0 {
             top -= 1;
-            let (x, y) = unpack(self.stack[top]);
+            // A run already labelled: extend it to the whole row span.
+            let run = self.stack[top];
+            let y = run.y as u32;
             let row = y as usize * w;
-            let (mut x0, mut x1) = (x as usize, x as usize);
+            let (mut x0, mut x1) = (run.x0 as usize, run.x1 as usize);
             while joins(labels, row + x0 - 1) {
                 x0 -= 1;
                 labels[row + x0] = id;
@@ -494,25 +490,29 @@ impl Segmenter {
             stats.maxx = stats.maxx.max(x1 as u32);
             stats.miny = stats.miny.min(y);
             stats.maxy = stats.maxy.max(y);
-            // One seed per run of joining pixels in the rows above and below; the seed is
-            // labelled now so that no other span seeds it again.
+            // The runs of joining pixels in the rows above and below, labelled as they are
+            // found (so each pixel is classified once) and stacked to be extended.
             for ny in [y - 1, y + 1] {
                 let nrow = ny as usize * w;
-                let mut in_run = false;
-                for nx in x0..=x1 {
-                    let q = nrow + nx;
-                    if labels[q] == id {
-                        in_run = false;
-                    } else if joins(labels, q) {
-                        if !in_run {
-                            labels[q] = id;
-                            self.stack[top] = pack(nx as u32, ny);
-                            top += 1;
-                            in_run = true;
-                        }
-                    } else {
-                        in_run = false;
+                let mut nx = x0;
+                while nx <= x1 {
+                    if !joins(labels, nrow + nx) {
+                        nx += 1;
+                        continue;
                     }
+                    let start = nx;
+                    labels[nrow + nx] = id;
+                    nx += 1;
+                    while nx <= x1 && joins(labels, nrow + nx) {
+                        labels[nrow + nx] = id;
+                        nx += 1;
+                    }
+                    self.stack[top] = Span {
+                        y: ny as u16,
+                        x0: start as u16,
+                        x1: (nx - 1) as u16,
+                    };
+                    top += 1;
                 }
             }
         }
