@@ -46,6 +46,29 @@ pub enum CommandArgs {
     /// Calibrate a camera from chessboard images: writes the ROS camera_calibration YAML that
     /// `--camera-calibration` reads (feature `opencv`).
     Calibrate(CalibrateArgs),
+    /// Measure the loop's frame-to-command latency (detect, pose, filter, controller, command
+    /// out; rendering excluded) over simulated landings, one thread: p50 and p99 per system.
+    Bench(BenchArgs),
+}
+
+/// `bench`: the loop's frame-to-command latency, per system.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// `all` (the paper's five systems) or one system.
+    #[arg(long, value_name = "all|MARKER", default_value = "all", value_parser = parse_selection)]
+    pub marker: MarkerSelection,
+    /// Landings per system, flown one after another (seeds `seed`, `seed + 1`, ...).
+    #[arg(long, default_value_t = 1)]
+    pub landings: u32,
+    /// The simulated camera link's latency profile: its image pipeline makes the frames.
+    #[arg(long, value_enum, default_value_t = LatencyProfile::Paper)]
+    pub latency: LatencyProfile,
+    /// The first landing's seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `calibrate`: the camera model from images of a printed chessboard.
@@ -229,6 +252,38 @@ pub struct FlyArgs {
     /// QGroundControl's format).
     #[arg(long, value_name = "FILE")]
     pub tlog: Option<PathBuf>,
+}
+
+impl FlyArgs {
+    /// A landing in the built-in simulator with every other flag at its default.
+    pub fn simulated(marker: fiducial::Kind, seed: u64, latency: LatencyProfile) -> FlyArgs {
+        FlyArgs {
+            backend: vehicle::Kind::Sim,
+            marker,
+            seed,
+            pad_yaw_deg: 0.0,
+            start_distance_m: 2.5,
+            latency,
+            wind: WindArg { wind_mps: 0.0 },
+            ambiguity: AmbiguityRule::Auto,
+            no_camera_attitude: false,
+            commit_height_m: None,
+            camera_calibration: None,
+            config: None,
+            log: None,
+            json: false,
+            connect: None,
+            autopilot: Autopilot::Ardupilot,
+            gimbal_protocol: GimbalProtocol::Auto,
+            camera: None,
+            synthetic_pad: None,
+            synthetic_hang_after: None,
+            tlog: None,
+            listen: None,
+            phone_double: false,
+            save_frames: None,
+        }
+    }
 }
 
 /// Largest `--wind-mps`, m/s: well beyond what a small quadcopter flies in, so a larger value is

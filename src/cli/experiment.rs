@@ -20,7 +20,6 @@ use crate::pose::ambiguity::AmbiguityRule;
 use crate::record::csv::CsvRecorder;
 use crate::record::metrics::{median, percentile, RunSummary};
 use crate::record::{plots, FrameRecord};
-use crate::vehicle;
 
 /// The paper's figures for one system (method.md §3).
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -153,30 +152,12 @@ fn landing_args(args: &ExperimentArgs, kind: Kind, flown: Flown, i: u32) -> FlyA
         Flown::Papers => (AmbiguityRule::Detector, true),
     };
     FlyArgs {
-        backend: vehicle::Kind::Sim,
-        marker: kind,
-        seed: args.seed + u64::from(i),
         pad_yaw_deg: f64::from((18 * i) % 360),
         start_distance_m: args.start_distance_m,
-        latency: args.latency,
         wind: args.wind,
         ambiguity,
         no_camera_attitude,
-        commit_height_m: None,
-        camera_calibration: None,
-        config: None,
-        log: None,
-        json: false,
-        connect: None,
-        autopilot: crate::vehicle::mavlink::autopilot::Autopilot::Ardupilot,
-        gimbal_protocol: crate::vehicle::mavlink::autopilot::GimbalProtocol::Auto,
-        camera: None,
-        synthetic_pad: None,
-        synthetic_hang_after: None,
-        tlog: None,
-        listen: None,
-        phone_double: false,
-        save_frames: None,
+        ..FlyArgs::simulated(kind, args.seed + u64::from(i), args.latency)
     }
 }
 

@@ -17,7 +17,7 @@ use crate::fiducial;
 use crate::pad::Pad;
 use crate::pose::level_pad::PoseConfig;
 use crate::record::csv::CsvRecorder;
-use crate::record::metrics::{PhaseDurations, RunSummary};
+use crate::record::metrics::{median, percentile, PhaseDurations, RunSummary};
 use crate::record::{plots, FrameRecord};
 use crate::runner::{self, Hooks, Parts, RunConfig, StopReason};
 use crate::sim::actuation::ActuationParams;
@@ -74,6 +74,14 @@ pub struct FlyReport {
     pub detect_ms_median: Option<f64>,
     /// Median capture-to-command latency, seconds; `None` without frames.
     pub latency_s_median: Option<f64>,
+    /// Median wall time from a frame's arrival to its command (detect, pose, filter,
+    /// controller, command out), milliseconds (this machine); `None` without frames.
+    pub frame_to_command_ms_p50: Option<f64>,
+    /// 99th percentile of the same, milliseconds.
+    pub frame_to_command_ms_p99: Option<f64>,
+    /// The per-frame values behind the two, in frame order (not in the JSON: `bench` pools them).
+    #[serde(skip)]
+    pub frame_to_command_ms: Vec<f64>,
     /// Simulated seconds per wall-clock second; `None` off the simulator.
     pub sim_speed: Option<f64>,
 }
@@ -214,6 +222,9 @@ pub fn fly_recorded(
         discontinuity_rate: summary.discontinuity_rate,
         detect_ms_median: summary.detect_ms_median,
         latency_s_median: summary.latency_s_median,
+        frame_to_command_ms_p50: median(&outcome.frame_to_command_ms),
+        frame_to_command_ms_p99: percentile(&outcome.frame_to_command_ms, 99.0),
+        frame_to_command_ms: outcome.frame_to_command_ms,
         sim_speed: (simulated && wall_s > 0.0).then(|| end_s / wall_s),
     };
     Ok((report, outcome.records))

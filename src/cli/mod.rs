@@ -2,6 +2,7 @@
 //! naming the file, flag or address; `main` maps them to exit codes.
 
 pub mod args;
+pub mod bench;
 pub mod calibrate;
 pub mod config;
 pub mod detect;
@@ -78,6 +79,16 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
                 0 => ExitCode::SUCCESS,
                 _ => ExitCode::from(EXIT_FRAMES_FAILED),
             })
+        }
+        CommandArgs::Bench(a) => {
+            let interrupt = signals::install()?;
+            let rows = bench::run(a, Some(&interrupt))?;
+            if a.json {
+                println!("{}", serde_json::to_string(&rows)?);
+            } else {
+                print!("{}", bench::table(&rows, a));
+            }
+            Ok(ExitCode::SUCCESS)
         }
         CommandArgs::Calibrate(a) => {
             calibrate::run(a)?;

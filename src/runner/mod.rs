@@ -12,8 +12,9 @@
 //! - **every way out** (landed, stream ended, control taken, error, signal) ends with
 //!   `vehicle.stop()`, neutral outputs, before `run` returns.
 //!
-//! The loop reads only the clock it is given (the detector is timed with the wall clock for the
-//! records alone), so a simulated run is deterministic.
+//! The loop reads only the clock it is given (the detector, and each frame's way from arrival to
+//! command, are timed with the wall clock for the records alone), so a simulated run is
+//! deterministic.
 
 pub mod freshness;
 
@@ -99,6 +100,10 @@ pub struct RunOutcome {
     pub end_time: Timestamp,
     /// One record per tick.
     pub records: Vec<FrameRecord>,
+    /// Wall time from each frame's arrival to the command sent on it (detect, pose, filter,
+    /// controller, command out), milliseconds, one per frame in order; the frame's rendering or
+    /// reception is before its arrival and not counted.
+    pub frame_to_command_ms: Vec<f64>,
 }
 
 /// A failure the loop itself detects (the others come from the source, detector or vehicle).
@@ -188,6 +193,7 @@ struct Loop {
     skipped_frames: u64,
     last_sent: Command,
     tracked: Option<TrackedPad>,
+    frame_to_command_ms: Vec<f64>,
 }
 
 /// What a frame gave in one tick.
@@ -224,6 +230,7 @@ impl Loop {
             skipped_frames: 0,
             last_sent: Command::NEUTRAL,
             tracked: None,
+            frame_to_command_ms: Vec::with_capacity(4096),
         }
     }
 
@@ -247,6 +254,7 @@ impl Loop {
                 }
                 other => other.context("camera")?,
             };
+            let arrived = std::time::Instant::now();
             let seen = match poll {
                 FramePoll::Ended => return Ok(StopReason::StreamEnded),
                 FramePoll::NotYet => None,
@@ -260,6 +268,10 @@ impl Loop {
                 self.fresh.frame_arrived(now);
             }
             let phase = self.tick(io, now)?;
+            if seen.is_some() {
+                let ms = arrived.elapsed().as_secs_f64() * 1e3;
+                self.frame_to_command_ms.push(ms);
+            }
             let record = self.record(io, now, phase, seen.as_ref());
             (hooks.progress)(record);
             if let Some(s) = seen {
@@ -475,6 +487,7 @@ impl Loop {
             counters: self.controller.counters(),
             end_time,
             records: std::mem::take(&mut self.records).into_records(),
+            frame_to_command_ms: std::mem::take(&mut self.frame_to_command_ms),
         }
     }
 }

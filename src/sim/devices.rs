@@ -93,6 +93,9 @@ struct SimState {
     actuator: Actuator,
     seq: u64,
     queue: VecDeque<Pending>,
+    /// The renderer's frame at the render camera's size, before the pipeline's stages.
+    rendered: image::GrayImage,
+    /// Delivered frames' buffers, back from the runner, at the output size.
     pool: Vec<image::GrayImage>,
     truths: VecDeque<(u64, FrameTruth)>,
     touchdown: Option<Touchdown>,
@@ -189,6 +192,7 @@ impl Sim {
                 actuator: Actuator::new(scenario.actuation),
                 seq: 0,
                 queue: VecDeque::new(),
+                rendered: image::GrayImage::new(0, 0),
                 pool: Vec::new(),
                 truths: VecDeque::new(),
                 touchdown: None,
@@ -403,13 +407,12 @@ impl SimState {
             pad: &self.pad,
             placement: &self.placement,
         };
-        let metered = self
-            .renderer
-            .render_with(&view, &effects, &mut self.rng_render, &mut image);
+        let metered =
+            self.renderer
+                .render_with(&view, &effects, &mut self.rng_render, &mut self.rendered);
         self.pipeline.meter(metered, capture_s);
-        let image = self
-            .pipeline
-            .deliver(image)
+        self.pipeline
+            .deliver(&self.rendered, &mut image)
             .map_err(|e| CameraError::Malformed {
                 seq: self.seq,
                 reason: format!(

@@ -14,6 +14,7 @@
 use image::GrayImage;
 use nalgebra::{Isometry3, Point3};
 
+use crate::camera::webp::{GreyDecoder, WebpError};
 use crate::camera::CameraModel;
 use crate::pad::PadPlacement;
 use crate::sim::ground::GROUND_MEAN_REFLECTANCE;
@@ -192,7 +193,11 @@ pub struct Pipeline {
     render_camera: CameraModel,
     gain: f32,
     last_capture_s: Option<f64>,
+    /// The scaled frame before compression, sized once.
+    scaled: GrayImage,
+    /// libwebp's RGB input, sized once.
     rgb: Vec<u8>,
+    decoder: GreyDecoder,
 }
 
 /// Why a frame could not go through the pipeline.
@@ -203,7 +208,7 @@ pub enum PipelineError {
     Encode(String),
     /// The board's decoder could not read libwebp's output.
     #[error("WebP decoding failed: {0}")]
-    Decode(#[from] image::ImageError),
+    Decode(#[from] WebpError),
 }
 
 impl Pipeline {
@@ -218,7 +223,9 @@ impl Pipeline {
             render_camera,
             gain,
             last_capture_s: None,
+            scaled: GrayImage::new(0, 0),
             rgb: Vec::new(),
+            decoder: GreyDecoder::default(),
         }
     }
 
@@ -269,20 +276,30 @@ impl Pipeline {
         self.gain += (wanted - self.gain) * k as f32;
     }
 
-    /// The link's stages on a rendered frame: scaling, then the WebP round trip.
+    /// The link's stages on a rendered frame: scaling, then the WebP round trip; the frame the
+    /// detector sees goes into `out`. Buffers (`out` included) are reallocated only when their
+    /// size changes, so a flight's frames allocate nothing but libwebp's own output.
     ///
     /// # Errors
     /// When libwebp or the decoder fails.
-    pub fn deliver(&mut self, rendered: GrayImage) -> Result<GrayImage, PipelineError> {
-        let scaled = match self.params.output_size {
-            Some((w, h)) if rendered.dimensions() != (w, h) => scale_bilinear(&rendered, w, h),
-            _ => rendered,
-        };
+    pub fn deliver(
+        &mut self,
+        rendered: &GrayImage,
+        out: &mut GrayImage,
+    ) -> Result<(), PipelineError> {
+        let size = self.params.output_size.unwrap_or(rendered.dimensions());
         let Some(quality) = self.params.webp_quality else {
-            return Ok(scaled);
+            scale_bilinear_into(rendered, size, out);
+            return Ok(());
         };
-        let bytes = encode_grey(&scaled, quality, &mut self.rgb).map_err(PipelineError::Encode)?;
-        Ok(crate::camera::webp::decode_grey(&bytes)?)
+        let scaled = if size == rendered.dimensions() {
+            rendered
+        } else {
+            scale_bilinear_into(rendered, size, &mut self.scaled);
+            &self.scaled
+        };
+        let bytes = encode_grey(scaled, quality, &mut self.rgb).map_err(PipelineError::Encode)?;
+        Ok(self.decoder.decode_into(&bytes, out)?)
     }
 }
 
@@ -372,10 +389,26 @@ pub fn encode_grey(image: &GrayImage, quality: f32, rgb: &mut Vec<u8>) -> Result
 /// `src` scaled to `w` x `h` by bilinear sampling at pixel centres, edges clamped: how the
 /// preview's texture is drawn into the app's bitmap (GPU linear filtering).
 pub fn scale_bilinear(src: &GrayImage, w: u32, h: u32) -> GrayImage {
-    let (sw, sh) = (src.width() as usize, src.height() as usize);
     let mut out = GrayImage::new(w, h);
+    scale_bilinear_into(src, (w, h), &mut out);
+    out
+}
+
+/// [`scale_bilinear`] into `out` (reallocated only when its size is not `size`); a plain copy at
+/// the same size.
+pub fn scale_bilinear_into(src: &GrayImage, size: (u32, u32), out: &mut GrayImage) {
+    let (w, h) = size;
+    if out.dimensions() != size {
+        *out = GrayImage::new(w, h);
+    }
+    if src.dimensions() == size {
+        out.copy_from_slice(src);
+        return;
+    }
+    let (sw, sh) = (src.width() as usize, src.height() as usize);
     if sw == 0 || sh == 0 {
-        return out;
+        out.fill(0);
+        return;
     }
     // Source coordinate and weight of each output column, computed once.
     let taps = |n_out: u32, n_in: usize| -> Vec<(usize, usize, f32)> {
@@ -398,7 +431,6 @@ pub fn scale_bilinear(src: &GrayImage, w: u32, h: u32) -> GrayImage {
             *o = (top + (bottom - top) * ty + 0.5) as u8;
         }
     }
-    out
 }
 
 #[cfg(test)]

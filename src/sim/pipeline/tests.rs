@@ -65,7 +65,10 @@ fn a_quality_10_webp_round_trip_changes_a_frame_by_the_expected_amount() {
         PipelineParams::for_profile(LatencyProfile::Paper),
         camera.clone(),
     );
-    let delivered = pipeline.deliver(sharp.clone()).expect("the pipeline runs");
+    let mut delivered = GrayImage::new(0, 0);
+    pipeline
+        .deliver(&sharp, &mut delivered)
+        .expect("the pipeline runs");
     assert_eq!(delivered.dimensions(), DJI_PREVIEW_SIZE);
     // Compare at the preview's size, scaled without compression.
     let scaled = scale_bilinear(&sharp, DJI_PREVIEW_SIZE.0, DJI_PREVIEW_SIZE.1);
@@ -80,7 +83,10 @@ fn a_quality_10_webp_round_trip_changes_a_frame_by_the_expected_amount() {
         },
         camera,
     );
-    let fine = better.deliver(sharp).expect("the pipeline runs");
+    let mut fine = GrayImage::new(0, 0);
+    better
+        .deliver(&sharp, &mut fine)
+        .expect("the pipeline runs");
     assert!(
         mean_abs_diff(&scaled, &fine) < 0.5 * diff,
         "quality 90 changes it less"
