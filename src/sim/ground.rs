@@ -202,11 +202,19 @@ impl GroundTexture {
     }
 }
 
-/// `floor` for |v| < 2^31 by truncation; `f32::floor` is a library call on baseline x86-64.
+/// Adding this rounds an `f32` below 2^22 in magnitude to an integer (1.5 x 2^23: the sum lies
+/// where the spacing of floats is 1), and the integer sits in the sum's low mantissa bits.
+const ROUNDING_BIAS: f32 = 12_582_912.0;
+
+/// `floor` for |v| < 2^22, exact there (texel coordinates stay far below: 2^22 texels are
+/// 42 km); beyond, or for NaN, some integer, never a panic. `f32::floor` is a library call on
+/// baseline x86-64, and `as i32` pays for its saturation checks; this is two additions and a
+/// compare.
 #[inline]
 fn fast_floor(v: f32) -> i32 {
-    let i = v as i32;
-    i - ((v < i as f32) as i32)
+    let biased = v + ROUNDING_BIAS;
+    let nearest = (biased.to_bits() as i32).wrapping_sub(ROUNDING_BIAS.to_bits() as i32);
+    nearest - ((biased - ROUNDING_BIAS > v) as i32)
 }
 
 #[inline]
@@ -223,6 +231,26 @@ fn smooth(t: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_floor_is_floor_on_texel_coordinates() {
+        let mut v = -70_000.0f32;
+        while v < 70_000.0 {
+            for x in [v, v + 0.5, v + 0.999_9, -v - 0.25] {
+                assert_eq!(fast_floor(x), x.floor() as i32, "{x}");
+            }
+            v += 1.37;
+        }
+        for x in [0.0, -0.0, 1e-30, -1e-30, 4_194_303.5, -4_194_303.5] {
+            assert_eq!(fast_floor(x), x.floor() as i32, "{x}");
+        }
+        // Out of range: no panic.
+        let _ = (
+            fast_floor(f32::NAN),
+            fast_floor(1e30),
+            fast_floor(f32::NEG_INFINITY),
+        );
+    }
 
     #[test]
     fn same_seed_same_texture_other_seed_differs() {

@@ -349,27 +349,58 @@ fn haze(value: f32, range_m: f32) -> f32 {
 }
 
 /// Separable Gaussian blur of `image` (w x h) in place, clamping at the edges.
+///
+/// Each pass runs tap by tap over whole rows, so the compiler vectorises it; every pixel still
+/// sums its taps in kernel order, so the result is the same as a pixel-by-pixel loop's.
 fn blur(image: &mut [f32], scratch: &mut [f32], kernel: &[f32], w: usize, h: usize) {
-    for y in 0..h {
-        let row = &image[y * w..(y + 1) * w];
-        let out = &mut scratch[y * w..(y + 1) * w];
-        for (x, o) in out.iter_mut().enumerate() {
-            let mut acc = kernel[0] * row[x];
-            for (k, &weight) in kernel.iter().enumerate().skip(1) {
-                acc += weight * (row[x.saturating_sub(k)] + row[(x + k).min(w - 1)]);
-            }
-            *o = acc;
-        }
+    let radius = kernel.len() - 1;
+    for (row, out) in image.chunks_exact(w).zip(scratch.chunks_exact_mut(w)) {
+        blur_row(row, out, kernel);
     }
     for y in 0..h {
-        for x in 0..w {
-            let mut acc = kernel[0] * scratch[y * w + x];
-            for (k, &weight) in kernel.iter().enumerate().skip(1) {
-                let up = y.saturating_sub(k);
-                let down = (y + k).min(h - 1);
-                acc += weight * (scratch[up * w + x] + scratch[down * w + x]);
+        let out = &mut image[y * w..(y + 1) * w];
+        let centre = &scratch[y * w..(y + 1) * w];
+        for (o, &c) in out.iter_mut().zip(centre) {
+            *o = kernel[0] * c;
+        }
+        for (k, &weight) in kernel.iter().enumerate().skip(1).take(radius) {
+            let up = &scratch[y.saturating_sub(k) * w..][..w];
+            let down = &scratch[(y + k).min(h - 1) * w..][..w];
+            for ((o, &u), &d) in out.iter_mut().zip(up).zip(down) {
+                *o += weight * (u + d);
             }
-            image[y * w + x] = acc;
+        }
+    }
+}
+
+/// One row of [`blur`]'s horizontal pass: clamped taps near the ends, plain ones between.
+fn blur_row(row: &[f32], out: &mut [f32], kernel: &[f32]) {
+    let (w, radius) = (row.len(), kernel.len() - 1);
+    let clamped = |x: usize| {
+        let mut acc = kernel[0] * row[x];
+        for (k, &weight) in kernel.iter().enumerate().skip(1) {
+            acc += weight * (row[x.saturating_sub(k)] + row[(x + k).min(w - 1)]);
+        }
+        acc
+    };
+    if w <= 2 * radius {
+        for (x, o) in out.iter_mut().enumerate() {
+            *o = clamped(x);
+        }
+        return;
+    }
+    for x in (0..radius).chain(w - radius..w) {
+        out[x] = clamped(x);
+    }
+    let inner = radius..w - radius;
+    for (o, &c) in out[inner.clone()].iter_mut().zip(&row[inner.clone()]) {
+        *o = kernel[0] * c;
+    }
+    for (k, &weight) in kernel.iter().enumerate().skip(1) {
+        let left = &row[inner.start - k..inner.end - k];
+        let right = &row[inner.start + k..inner.end + k];
+        for ((o, &l), &r) in out[inner.clone()].iter_mut().zip(left).zip(right) {
+            *o += weight * (l + r);
         }
     }
 }
@@ -798,6 +829,44 @@ mod tests {
             steepest(&blurred),
             steepest(&out)
         );
+    }
+
+    /// The row-wise blur gives exactly the pixel-by-pixel sums (the same taps in the same order).
+    #[test]
+    fn blur_equals_the_pixel_by_pixel_sum_exactly() {
+        let (w, h) = (37, 23);
+        let image: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 251) as f32 / 251.0)
+            .collect();
+        for kernel in [vec![0.5, 0.25], vec![0.4, 0.2, 0.08, 0.02], vec![0.2; 20]] {
+            let radius = kernel.len() - 1;
+            let at = |img: &[f32], x: isize, y: isize| {
+                img[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize]
+            };
+            let mut across = vec![0.0f32; w * h];
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let mut acc = kernel[0] * at(&image, x, y);
+                    for k in 1..=radius as isize {
+                        acc += kernel[k as usize] * (at(&image, x - k, y) + at(&image, x + k, y));
+                    }
+                    across[y as usize * w + x as usize] = acc;
+                }
+            }
+            let mut expected = vec![0.0f32; w * h];
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let mut acc = kernel[0] * at(&across, x, y);
+                    for k in 1..=radius as isize {
+                        acc += kernel[k as usize] * (at(&across, x, y - k) + at(&across, x, y + k));
+                    }
+                    expected[y as usize * w + x as usize] = acc;
+                }
+            }
+            let mut got = image.clone();
+            blur(&mut got, &mut vec![0.0; w * h], &kernel, w, h);
+            assert_eq!(got, expected, "radius {radius}");
+        }
     }
 
     #[test]

@@ -151,6 +151,9 @@ pub(super) fn motion_blur(
 }
 
 /// Adds `weight` times `src` read at (x + shift.x, y + shift.y), bilinear, edges clamped.
+///
+/// Columns whose two taps both lie inside the image run without clamping, so the compiler
+/// vectorises them; each pixel's sum is formed in the same order either way.
 fn add_shifted(dst: &mut [f32], src: &[f32], w: usize, h: usize, shift: [f32; 2], weight: f32) {
     let (fx, fy) = (shift[0].floor(), shift[1].floor());
     let (tx, ty) = (shift[0] - fx, shift[1] - fy);
@@ -162,17 +165,32 @@ fn add_shifted(dst: &mut [f32], src: &[f32], w: usize, h: usize, shift: [f32; 2]
         (1.0 - tx) * ty * weight,
         tx * ty * weight,
     ];
+    // Columns x with 0 <= x + ix and x + ix + 1 <= w - 1.
+    let lo = (-ix).clamp(0, w as isize) as usize;
+    let hi = (w as isize - 1 - ix).clamp(lo as isize, w as isize) as usize;
     for y in 0..h {
         let r0 = clamp(y as isize + iy, h) * w;
         let r1 = clamp(y as isize + iy + 1, h) * w;
         let row = &mut dst[y * w..(y + 1) * w];
-        for (x, d) in row.iter_mut().enumerate() {
+        let at = |x: usize| {
             let c0 = clamp(x as isize + ix, w);
             let c1 = clamp(x as isize + ix + 1, w);
-            *d += weights[0] * src[r0 + c0]
+            weights[0] * src[r0 + c0]
                 + weights[1] * src[r0 + c1]
                 + weights[2] * src[r1 + c0]
-                + weights[3] * src[r1 + c1];
+                + weights[3] * src[r1 + c1]
+        };
+        for x in (0..lo).chain(hi..w) {
+            row[x] += at(x);
+        }
+        if hi > lo {
+            let n = hi - lo;
+            let first = (lo as isize + ix) as usize;
+            let (a, b) = (&src[r0 + first..][..n + 1], &src[r1 + first..][..n + 1]);
+            let taps = a[..n].iter().zip(&a[1..]).zip(b[..n].iter().zip(&b[1..]));
+            for (d, ((&a0, &a1), (&b0, &b1))) in row[lo..hi].iter_mut().zip(taps) {
+                *d += weights[0] * a0 + weights[1] * a1 + weights[2] * b0 + weights[3] * b1;
+            }
         }
     }
 }
@@ -239,6 +257,50 @@ mod tests {
         let mut vertical = sharp.clone();
         motion_blur(&mut vertical, &mut scratch, w, h, [0.0, 8.0]);
         assert_eq!(ramp_width(&vertical, w), 0);
+    }
+
+    /// The vectorised columns give exactly the clamped per-pixel sums, for shifts either way and
+    /// beyond the image.
+    #[test]
+    fn a_shifted_add_equals_the_clamped_per_pixel_sum_exactly() {
+        let (w, h) = (29, 11);
+        let src: Vec<f32> = (0..w * h).map(|i| ((i * 131) % 97) as f32 / 97.0).collect();
+        for shift in [
+            [0.3, 0.6],
+            [-2.7, 1.2],
+            [5.5, -3.25],
+            [-40.0, 0.5],
+            [31.2, 2.0],
+        ] {
+            let mut got = vec![0.25f32; w * h];
+            add_shifted(&mut got, &src, w, h, shift, 0.3);
+            let (fx, fy) = (shift[0].floor(), shift[1].floor());
+            let (tx, ty) = (shift[0] - fx, shift[1] - fy);
+            let weights = [
+                (1.0 - tx) * (1.0 - ty) * 0.3,
+                tx * (1.0 - ty) * 0.3,
+                (1.0 - tx) * ty * 0.3,
+                tx * ty * 0.3,
+            ];
+            let at = |x: isize, y: isize| {
+                src[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize]
+            };
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let (x0, y0) = (x + fx as isize, y + fy as isize);
+                    let want = 0.25
+                        + (weights[0] * at(x0, y0)
+                            + weights[1] * at(x0 + 1, y0)
+                            + weights[2] * at(x0, y0 + 1)
+                            + weights[3] * at(x0 + 1, y0 + 1));
+                    assert_eq!(
+                        got[y as usize * w + x as usize],
+                        want,
+                        "{shift:?} at ({x}, {y})"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
