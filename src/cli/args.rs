@@ -179,8 +179,9 @@ pub struct FlyArgs {
     /// A camera calibration (ROS ost.yaml) for the simulated camera instead of the DJI Spark's.
     #[arg(long, value_name = "FILE")]
     pub camera_calibration: Option<PathBuf>,
-    /// A TOML settings file: the `[control]` and `[loop]` tables (docs/phases.md) and the
-    /// `[mavlink]` and `[dji_link]` tables (README).
+    /// A TOML settings file: the `[control]` and `[loop]` tables (docs/phases.md), the
+    /// `[mavlink]` and `[dji_link]` tables (README) and the `[apriltag]` table
+    /// (docs/benchmarks.md).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Write per-tick records (frames.csv) and plots into this directory.

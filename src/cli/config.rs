@@ -7,6 +7,7 @@ use anyhow::Context;
 use serde::Deserialize;
 
 use crate::control::profile::ControlConfig;
+use crate::fiducial::apriltag::AprilTagConfig;
 use crate::fiducial::Kind;
 use crate::runner::LoopConfig;
 use crate::vehicle::dji_link::config::DjiLinkConfig;
@@ -23,9 +24,12 @@ struct FileConfig {
     mavlink: MavlinkConfig,
     #[serde(default)]
     dji_link: DjiLinkConfig,
+    #[serde(default)]
+    apriltag: AprilTagConfig,
 }
 
-/// The validated settings: the controller's, the loop's and the two vehicle links'.
+/// The validated settings: the controller's, the loop's, the two vehicle links' and the AprilTag
+/// detector's.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Settings {
     /// The phase controller.
@@ -36,6 +40,8 @@ pub struct Settings {
     pub mavlink: MavlinkConfig,
     /// The DJI app link's ports, caps and timings.
     pub dji_link: DjiLinkConfig,
+    /// The AprilTag detector (docs/benchmarks.md for the region of interest).
+    pub apriltag: AprilTagConfig,
 }
 
 /// The landing-commit height for each marker, metres: as low as its pad stays detectable with
@@ -88,7 +94,8 @@ pub fn settings(
         .validate()
         .and_then(|()| parsed.timing.validate())
         .and_then(|()| parsed.mavlink.validate())
-        .and_then(|()| parsed.dji_link.validate());
+        .and_then(|()| parsed.dji_link.validate())
+        .and_then(|()| parsed.apriltag.validate());
     if let Err(e) = checked {
         let where_ = file.map_or_else(|| "flags".to_string(), |p| p.display().to_string());
         return Err(super::UsageError(format!("{where_}: {e}")).into());
@@ -98,6 +105,7 @@ pub fn settings(
         timing: parsed.timing,
         mavlink: parsed.mavlink,
         dji_link: parsed.dji_link,
+        apriltag: parsed.apriltag,
     })
 }
 

@@ -142,8 +142,13 @@ pub fn fly_recorded(
         BuildError::Usage(m) => anyhow::Error::new(super::UsageError(m)),
         other => anyhow::Error::new(other),
     })?;
-    let mut detector = fiducial::build(args.marker, rig.source.camera(), &markers)
-        .with_context(|| format!("building the {} detector", args.marker))?;
+    let mut detector = fiducial::build_with(
+        args.marker,
+        rig.source.camera(),
+        &markers,
+        &settings.apriltag,
+    )
+    .with_context(|| format!("building the {} detector", args.marker))?;
     let run_config = RunConfig {
         pose: PoseConfig {
             ambiguity: args.ambiguity,

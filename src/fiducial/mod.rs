@@ -176,10 +176,24 @@ pub fn build(
     camera: &CameraModel,
     markers: &[MarkerSpec],
 ) -> Result<Box<dyn Detector>, DetectError> {
+    build_with(kind, camera, markers, &apriltag::AprilTagConfig::default())
+}
+
+/// As [`build`], with the AprilTag detector's settings (`[apriltag]` of the settings file);
+/// other systems ignore them.
+///
+/// # Errors
+/// As [`build`].
+pub fn build_with(
+    kind: Kind,
+    camera: &CameraModel,
+    markers: &[MarkerSpec],
+    apriltag: &apriltag::AprilTagConfig,
+) -> Result<Box<dyn Detector>, DetectError> {
     match kind {
         Kind::AprilTag48h12 | Kind::AprilTag41h12 | Kind::AprilTag36h11 | Kind::AprilTag24h10 => {
-            Ok(Box::new(apriltag::AprilTagDetector::new(
-                kind, camera, markers,
+            Ok(Box::new(apriltag::AprilTagDetector::with_config(
+                kind, camera, markers, *apriltag,
             )?))
         }
         Kind::WhycodeOrig | Kind::WhycodeEllipse | Kind::WhycodeMulti => Ok(Box::new(

@@ -7,14 +7,21 @@
 //! the pose stage's), and ignores tags that are not members of the pad.
 //!
 //! Design decision: the frame's pixels are lent to the C library in place (an `image_u8_t`
-//! pointing at the frame buffer) rather than copied per frame. The library writes to its input
-//! only when it blurs without decimating (`quad_sigma != 0` with `quad_decimate <= 1`); only in
-//! that configuration the detector keeps a private copy, sized when it is built.
+//! pointing at the frame buffer) rather than copied per frame. A search window ([`roi`]) is the
+//! same view with its pointer moved to the window's first pixel and the frame's stride, and its
+//! detections shifted back by the window's offset. The library writes to its input only when it
+//! blurs without decimating (`quad_sigma != 0` at decimation 1); only then the detector copies
+//! the searched pixels into a private buffer, sized when it is built.
+
+pub mod roi;
 
 use std::ptr::NonNull;
 
 use apriltag_sys as sys;
-use nalgebra::Point2;
+use nalgebra::{Point2, Vector2};
+use tracing::debug;
+
+use roi::{Found, Plan, RoiConfig, Search, Track, Window};
 
 use super::families::{tag_custom24h10, OwnedCFamily};
 use super::tag_family::BuiltinFamily;
@@ -38,9 +45,11 @@ const DECODE_ENTRY_BYTES: u64 = 16;
 /// Most worker threads we accept.
 pub const MAX_THREADS: u32 = 64;
 
-/// Detector settings (fiducials.md §9). The defaults are the study's: full-resolution quads,
-/// no blur, edge refinement on, 1 corrected bit, one thread.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Detector settings (fiducials.md §9), the `[apriltag]` table of the settings file. The
+/// defaults are the study's: full-resolution quads, no blur, edge refinement on, 1 corrected bit,
+/// one thread; and this project's region-of-interest tracking.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct AprilTagConfig {
     /// Worker threads inside the library (default 1; the study used 4).
     pub nthreads: u32,
@@ -54,6 +63,8 @@ pub struct AprilTagConfig {
     pub decode_sharpening: f64,
     /// Bit errors corrected when decoding, 0..=3 (default 1; 2 bits for 48h12 needs > 2 GiB).
     pub bits_corrected: u32,
+    /// Searching a window around the tracked pad (`[apriltag.roi]`).
+    pub roi: RoiConfig,
 }
 
 impl Default for AprilTagConfig {
@@ -65,7 +76,19 @@ impl Default for AprilTagConfig {
             refine_edges: true,
             decode_sharpening: 0.25,
             bits_corrected: 1,
+            roi: RoiConfig::default(),
         }
+    }
+}
+
+impl AprilTagConfig {
+    /// Checks the ranges.
+    ///
+    /// # Errors
+    /// The first field out of range, named with its value.
+    pub fn validate(&self) -> Result<(), String> {
+        validate_config(self)?;
+        self.roi.validate()
     }
 }
 
@@ -144,8 +167,25 @@ pub struct AprilTagDetector {
     camera: CameraModel,
     markers: Vec<MarkerSpec>,
     bits_corrected: u32,
-    /// A private copy of the frame, only when the library would write to its input.
+    /// The decimation of a full-frame search.
+    quad_decimate: f32,
+    /// A private copy of the searched pixels, only when the library could write to its input.
     scratch: Option<Vec<u8>>,
+    roi: RoiConfig,
+    track: Track,
+    last_search: Search,
+    /// Corners of the members found in the current frame, full-frame pixels (reused).
+    found: Vec<[Point2<f64>; 4]>,
+    counts: SearchCounts,
+}
+
+/// How many searches of each kind the detector ran, for the debug log at drop.
+#[derive(Debug, Clone, Copy, Default)]
+struct SearchCounts {
+    full: u64,
+    coarse: u64,
+    window: u64,
+    fallback: u64,
 }
 
 // SAFETY: the detector exclusively owns its C detector and family (nothing else holds their
@@ -180,7 +220,7 @@ impl AprilTagDetector {
         config: AprilTagConfig,
     ) -> Result<Self, DetectError> {
         let err = |reason: String| DetectError::Library { kind, reason };
-        validate_config(&config).map_err(err)?;
+        config.validate().map_err(err)?;
         if camera.width == 0
             || camera.height == 0
             || i32::try_from(camera.width).is_err()
@@ -214,8 +254,11 @@ impl AprilTagDetector {
         // SAFETY: takes no arguments, returns a new detector or null.
         let td = NonNull::new(unsafe { sys::apriltag_detector_create() })
             .ok_or_else(|| err("the library could not allocate a detector".into()))?;
-        let scratch = (config.quad_sigma != 0.0 && config.quad_decimate <= 1.0)
-            .then(|| vec![0u8; camera.width as usize * camera.height as usize]);
+        // Windows may search at decimation 1 even when full frames are decimated.
+        let blurs_in_place =
+            config.quad_sigma != 0.0 && (config.quad_decimate <= 1.0 || config.roi.enabled);
+        let scratch =
+            blurs_in_place.then(|| vec![0u8; camera.width as usize * camera.height as usize]);
         // From here on, an early return drops `detector`, which frees both C objects in order.
         let detector = AprilTagDetector {
             kind,
@@ -224,7 +267,13 @@ impl AprilTagDetector {
             camera: camera.clone(),
             markers: markers.to_vec(),
             bits_corrected: config.bits_corrected,
+            quad_decimate: config.quad_decimate,
             scratch,
+            roi: config.roi,
+            track: Track::default(),
+            last_search: Search::Full,
+            found: Vec::with_capacity(markers.len()),
+            counts: SearchCounts::default(),
         };
         // SAFETY: `td` is a live detector we own; the family outlives it (see Drop).
         unsafe {
@@ -252,6 +301,16 @@ impl AprilTagDetector {
 
     fn spec(&self, id: u32) -> Option<&MarkerSpec> {
         self.markers.iter().find(|m| m.id == id)
+    }
+
+    /// How the last frame was searched.
+    pub fn last_search(&self) -> Search {
+        self.last_search
+    }
+
+    /// Forgets the tracked pad: the next frame is searched whole.
+    pub fn reset(&mut self) {
+        self.track.clear();
     }
 }
 
@@ -329,6 +388,15 @@ fn decode_table_bytes(ncodes: u32, nbits: u32, bits_corrected: u32) -> u64 {
 
 impl Drop for AprilTagDetector {
     fn drop(&mut self) {
+        let c = self.counts;
+        debug!(
+            kind = %self.kind,
+            full = c.full,
+            coarse = c.coarse,
+            window = c.window,
+            fallback = c.fallback,
+            "AprilTag searches"
+        );
         // SAFETY: `td` is ours and destroyed once; this also releases the family's decode table.
         // The family itself is freed afterwards, when the `family` field drops.
         unsafe { sys::apriltag_detector_destroy(self.td.as_ptr()) };
@@ -355,25 +423,62 @@ impl Detector for AprilTagDetector {
                 want_h: self.camera.height,
             });
         }
-        let pixels = frame.image.as_raw();
-        let buf = match &mut self.scratch {
-            Some(copy) => {
-                copy.copy_from_slice(pixels);
-                copy.as_mut_ptr()
+        self.found.clear();
+        let full = Window::full(w, h);
+        self.last_search = match self.track.plan(&self.roi, w, h) {
+            Plan::Window { window, decimate } => {
+                if self.search(frame, window, decimate as f32, out)? > 0 {
+                    Search::Window { window, decimate }
+                } else {
+                    if self.roi.fallback_full_frame {
+                        self.search(frame, full, self.quad_decimate, out)?;
+                    }
+                    Search::Fallback { window }
+                }
             }
-            // The library only reads its input in this configuration (module docs).
-            None => pixels.as_ptr().cast_mut(),
+            Plan::Coarse { decimate } => {
+                self.search(frame, full, decimate as f32, out)?;
+                Search::Coarse { decimate }
+            }
+            Plan::Full => {
+                self.search(frame, full, self.quad_decimate, out)?;
+                Search::Full
+            }
         };
-        // Width and height fit i32: checked against the camera when built.
-        let mut image = sys::image_u8_t {
-            width: w as i32,
-            height: h as i32,
-            stride: w as i32,
-            buf,
+        let searched_full = !matches!(self.last_search, Search::Window { .. });
+        self.track.update(
+            &Found {
+                corners: &self.found,
+            },
+            searched_full,
+        );
+        match self.last_search {
+            Search::Full => self.counts.full += 1,
+            Search::Coarse { .. } => self.counts.coarse += 1,
+            Search::Window { .. } => self.counts.window += 1,
+            Search::Fallback { .. } => self.counts.fallback += 1,
+        }
+        Ok(())
+    }
+}
+
+impl AprilTagDetector {
+    /// Runs the library on `window` of `frame` at `decimate`, appends the pad members it finds
+    /// (in full-frame pixels) to `out` and their corners to `self.found`; returns how many.
+    fn search(
+        &mut self,
+        frame: &Frame,
+        window: Window,
+        decimate: f32,
+        out: &mut Vec<MarkerObservation>,
+    ) -> Result<usize, DetectError> {
+        let mut image = self.view(frame, window, decimate);
+        // SAFETY: `td` is live; `image` describes `window.h` rows of `window.w` valid bytes,
+        // `stride` apart, inside a buffer of the frame's size that stays borrowed for the call.
+        let list = unsafe {
+            (*self.td.as_ptr()).quad_decimate = decimate;
+            sys::apriltag_detector_detect(self.td.as_ptr(), &mut image)
         };
-        // SAFETY: `td` is live and configured; `image` describes `w * h` valid bytes, row-major
-        // with stride w, that stay borrowed for the call.
-        let list = unsafe { sys::apriltag_detector_detect(self.td.as_ptr(), &mut image) };
         let list = DetectionList(NonNull::new(list).ok_or_else(|| DetectError::Library {
             kind: self.kind,
             reason: format!(
@@ -389,34 +494,76 @@ impl Detector for AprilTagDetector {
                 z.size.max(0) as usize,
             )
         };
-        let focal_px = self.camera.focal_px();
+        // The library's pixel centres, then the window's place in the frame.
+        let shift = Vector2::new(
+            f64::from(window.x) - LIBRARY_PIXEL_OFFSET_PX,
+            f64::from(window.y) - LIBRARY_PIXEL_OFFSET_PX,
+        );
+        let before = out.len();
         for &det in dets {
             // SAFETY: each element is a live detection owned by `list`.
             let det = unsafe { &*det };
-            if det.hamming < 0 || det.hamming as u32 > self.bits_corrected || det.id < 0 {
-                continue;
+            if let Some(obs) = self.observation(det, &shift) {
+                self.found.push(obs.image_points);
+                out.push(obs);
             }
-            let id = det.id as u32;
-            let Some(spec) = self.spec(id) else { continue };
-            let image_points = det.p.map(|[x, y]| {
-                Point2::new(x - LIBRARY_PIXEL_OFFSET_PX, y - LIBRARY_PIXEL_OFFSET_PX)
-            });
-            let corners_norm = image_points.map(|p| self.camera.normalise(&p));
-            // A decoded quad is convex; a degenerate one cannot carry a pose, so it is skipped.
-            let Ok(poses) = ippe_square(&corners_norm, spec.size_m) else {
-                continue;
-            };
-            let pose_candidates = poses.map(|p| p.candidate(focal_px));
-            out.push(MarkerObservation {
-                id,
-                shape: MarkerShape::Square,
-                image_points,
-                size_m: spec.size_m,
-                pose_candidates,
-                quality: det.decision_margin as f64,
-            });
         }
-        Ok(())
+        Ok(out.len() - before)
+    }
+
+    /// The library's view of `window`: the frame's own pixels, or the private copy when the
+    /// library would blur them in place.
+    fn view(&mut self, frame: &Frame, window: Window, decimate: f32) -> sys::image_u8_t {
+        let stride = frame.image.width() as usize;
+        let first = window.y as usize * stride + window.x as usize;
+        let pixels = frame.image.as_raw();
+        let buf = match &mut self.scratch {
+            Some(copy) if decimate <= 1.0 => {
+                for row in 0..window.h as usize {
+                    let a = first + row * stride;
+                    let b = a + window.w as usize;
+                    copy[a..b].copy_from_slice(&pixels[a..b]);
+                }
+                copy[first..].as_mut_ptr()
+            }
+            // The library only reads its input in this configuration (module docs).
+            _ => pixels[first..].as_ptr().cast_mut(),
+        };
+        // Sizes fit i32: the window lies in the frame, checked against the camera when built.
+        sys::image_u8_t {
+            width: window.w as i32,
+            height: window.h as i32,
+            stride: stride as i32,
+            buf,
+        }
+    }
+
+    /// A pad member's observation from a library detection, its corners moved by `shift`
+    /// into the frame's OpenCV-convention pixels; `None` for a tag not on the pad, a decode with
+    /// too many bit errors, or a quad that carries no pose.
+    fn observation(
+        &self,
+        det: &sys::apriltag_detection_t,
+        shift: &Vector2<f64>,
+    ) -> Option<MarkerObservation> {
+        if det.hamming < 0 || det.hamming as u32 > self.bits_corrected || det.id < 0 {
+            return None;
+        }
+        let id = det.id as u32;
+        let spec = self.spec(id)?;
+        let image_points = det.p.map(|[x, y]| Point2::new(x, y) + shift);
+        let corners_norm = image_points.map(|p| self.camera.normalise(&p));
+        // A decoded quad is convex; a degenerate one cannot carry a pose, so it is skipped.
+        let poses = ippe_square(&corners_norm, spec.size_m).ok()?;
+        let focal_px = self.camera.focal_px();
+        Some(MarkerObservation {
+            id,
+            shape: MarkerShape::Square,
+            image_points,
+            size_m: spec.size_m,
+            pose_candidates: poses.map(|p| p.candidate(focal_px)),
+            quality: det.decision_margin as f64,
+        })
     }
 }
 
@@ -976,3 +1123,6 @@ mod tests {
         assert_eq!(det.kind(), Kind::AprilTag36h11);
     }
 }
+
+#[cfg(test)]
+mod roi_tests;
