@@ -18,7 +18,7 @@ work=${WORK_DIR:-$(mktemp -d)}
 target=${CARGO_TARGET_DIR:-$root/target}
 
 # The bundled source of the apriltag-sys this crate builds against.
-sys_dir=$(cd "$root" && cargo metadata --format-version 1 | python3 -c '
+sys_dir=$(cd "$root" && cargo metadata --offline --format-version 1 | python3 -c '
 import json, os, sys
 m = json.load(sys.stdin)
 p = [p for p in m["packages"] if p["name"] == "apriltag-sys"][0]

@@ -55,13 +55,17 @@ fn write(dir: &Path) -> anyhow::Result<()> {
             let target = Point3::new(0.02 * s, 0.0, 0.0);
             let frame = scene::frame_of(&mut renderer, &pad, eye, target);
             let path = dir.join(format!("{kind}-{i:02}.pgm"));
-            frame
-                .image
-                .save(&path)
-                .with_context(|| format!("writing {}", path.display()))?;
+            write_pgm(&path, &frame.image)?;
         }
     }
     Ok(())
+}
+
+/// Binary PGM (P5), the form the library's own reader takes (the image crate writes PAM).
+fn write_pgm(path: &Path, image: &image::GrayImage) -> anyhow::Result<()> {
+    let mut bytes = format!("P5\n{} {}\n255\n", image.width(), image.height()).into_bytes();
+    bytes.extend_from_slice(image.as_raw());
+    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
 fn time(kind: Kind, iters: usize, files: &[String]) -> anyhow::Result<()> {

@@ -72,6 +72,8 @@ pub struct FlyReport {
     pub discontinuity_rate: Option<f64>,
     /// Median detection time per frame, milliseconds (this machine); `None` without frames.
     pub detect_ms_median: Option<f64>,
+    /// 95th percentile of the detection time per frame, milliseconds; `None` without frames.
+    pub detect_ms_p95: Option<f64>,
     /// Median capture-to-command latency, seconds; `None` without frames.
     pub latency_s_median: Option<f64>,
     /// Simulated seconds per wall-clock second; `None` off the simulator.
@@ -218,6 +220,7 @@ pub fn fly_recorded(
         wrong_candidate_rate: summary.wrong_candidate_rate,
         discontinuity_rate: summary.discontinuity_rate,
         detect_ms_median: summary.detect_ms_median,
+        detect_ms_p95: summary.detect_ms_p95,
         latency_s_median: summary.latency_s_median,
         sim_speed: (simulated && wall_s > 0.0).then(|| end_s / wall_s),
     };

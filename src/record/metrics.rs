@@ -138,6 +138,9 @@ pub struct RunSummary {
     pub discontinuity_rate: Option<f64>,
     /// Median detection wall time over the processed frames (ms).
     pub detect_ms_median: Option<f64>,
+    /// 95th percentile of the detection wall time over the processed frames (ms): the
+    /// full-frame searches of a region-of-interest detector show here, not in the median.
+    pub detect_ms_p95: Option<f64>,
     /// `1000 / mean(detect_ms)` over the processed frames: the detector's own rate (Hz).
     pub detect_hz: Option<f64>,
     /// Median capture-to-command latency over the processed frames (s).
@@ -201,6 +204,7 @@ impl RunSummary {
             detection_pairs,
             discontinuity_rate: ratio(jumps, detection_pairs),
             detect_ms_median: median(&detect_ms),
+            detect_ms_p95: percentile(&detect_ms, 95.0),
             detect_hz,
             latency_s_median: median(&latency_s),
             latency_s_p95: percentile(&latency_s, 95.0),
@@ -339,6 +343,8 @@ mod tests {
         assert_eq!(s.detection_pairs, 4);
         assert!(close(s.discontinuity_rate, 0.25));
         assert!(close(s.detect_ms_median, 60.0));
+        // 10, 20, ..., 110: rank 0.95 * 10 = 9.5 between 100 and 110.
+        assert!(close(s.detect_ms_p95, 105.0));
         assert!(close(s.detect_hz, 1000.0 / 60.0));
         assert!(close(s.latency_s_median, 0.6));
         // rank 0.95 * 10 = 9.5 between 1.0 and 1.1.

@@ -76,6 +76,7 @@ fn default_fly_json_lands_on_the_pad_precisely() {
         "wrong_candidate_rate",
         "discontinuity_rate",
         "detect_ms_median",
+        "detect_ms_p95",
     ] {
         assert!(v.get(key).is_some(), "missing {key}: {v}");
     }
@@ -85,6 +86,7 @@ fn default_fly_json_lands_on_the_pad_precisely() {
         "wrong_candidate_rate",
         "discontinuity_rate",
         "detect_ms_median",
+        "detect_ms_p95",
         "latency_s_median",
     ] {
         assert!(v[key].is_f64(), "{key} is not a number: {v}");
