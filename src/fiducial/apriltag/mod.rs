@@ -176,6 +176,10 @@ pub struct AprilTagDetector {
     last_search: Search,
     /// Corners of the members found in the current frame, full-frame pixels (reused).
     found: Vec<[Point2<f64>; 4]>,
+    /// Whether the pad's largest member is among `found`.
+    found_largest: bool,
+    /// The id of the pad's largest member (the outer tag of a nested pad).
+    largest_id: u32,
     counts: SearchCounts,
 }
 
@@ -273,6 +277,11 @@ impl AprilTagDetector {
             track: Track::default(),
             last_search: Search::Full,
             found: Vec::with_capacity(markers.len()),
+            found_largest: false,
+            largest_id: markers
+                .iter()
+                .max_by(|a, b| a.size_m.total_cmp(&b.size_m))
+                .map_or(0, |m| m.id),
             counts: SearchCounts::default(),
         };
         // SAFETY: `td` is a live detector we own; the family outlives it (see Drop).
@@ -424,6 +433,7 @@ impl Detector for AprilTagDetector {
             });
         }
         self.found.clear();
+        self.found_largest = false;
         let full = Window::full(w, h);
         self.last_search = match self.track.plan(&self.roi, w, h) {
             Plan::Window { window, decimate } => {
@@ -449,6 +459,7 @@ impl Detector for AprilTagDetector {
         self.track.update(
             &Found {
                 corners: &self.found,
+                largest_member: self.found_largest,
             },
             searched_full,
         );
@@ -505,6 +516,7 @@ impl AprilTagDetector {
             let det = unsafe { &*det };
             if let Some(obs) = self.observation(det, &shift) {
                 self.found.push(obs.image_points);
+                self.found_largest |= obs.id == self.largest_id;
                 out.push(obs);
             }
         }

@@ -33,8 +33,11 @@ pub struct RoiConfig {
     /// Tag side in pixels per step of decimation (default 80): the window is decimated by
     /// `floor(largest tag side / px_per_decimate)`, at least 1.
     pub px_per_decimate: f64,
-    /// Smallest side, pixels after decimation, the smallest member seen must keep (default 20):
-    /// caps the decimation so that a nested pad's small inner tag is still found.
+    /// Smallest side, pixels after decimation, the smallest member seen must keep (default 20)
+    /// while the pad's largest member is not seen: close to a nested pad the outer tag leaves
+    /// the view, and the small inner tags are what keeps the pad tracked. While the largest
+    /// member is seen, it alone sets the decimation (it gives the pose; the inner tags add
+    /// little).
     pub min_decimated_tag_px: f64,
     /// Largest decimation (default 4).
     pub max_decimate: u32,
@@ -44,7 +47,7 @@ pub struct RoiConfig {
     /// Consecutive window searches before one full-frame search (default 60), which picks up
     /// members outside the window (a pad whose members are not nested).
     pub max_window_frames: u32,
-    /// Decimation of the whole-frame search while nothing is tracked (default 3): most frames
+    /// Decimation of the whole-frame search while nothing is tracked (default 4): most frames
     /// of a landing before the pad is found show only the floor, whose texture makes a
     /// full-resolution search cost as much as the library's worst case. 1 turns it off.
     pub search_decimate: u32,
@@ -66,7 +69,7 @@ impl Default for RoiConfig {
             max_decimate: 4,
             fallback_full_frame: true,
             max_window_frames: 60,
-            search_decimate: 3,
+            search_decimate: 4,
             search_full_res_every: 4,
         }
     }
@@ -203,6 +206,8 @@ pub enum Search {
 pub struct Found<'a> {
     /// Each member's four corners.
     pub corners: &'a [[Point2<f64>; 4]],
+    /// Whether the pad's largest member is among them.
+    pub largest_member: bool,
 }
 
 /// The pad as last seen.
@@ -266,7 +271,7 @@ impl Track {
 
     /// Takes what the search of this frame found: `full` when it covered the whole frame.
     pub fn update(&mut self, found: &Found, full: bool) {
-        let Some(seen) = seen_of(found.corners) else {
+        let Some(seen) = seen_of(found) else {
             let lost = self.last.is_some();
             let untracked = if lost { 0 } else { self.untracked_frames + 1 };
             self.clear();
@@ -329,7 +334,8 @@ fn decimation(cfg: &RoiConfig, seen: &Seen) -> u32 {
         .clamp(1.0, f64::from(cfg.max_decimate)) as u32
 }
 
-fn seen_of(corners: &[[Point2<f64>; 4]]) -> Option<Seen> {
+fn seen_of(found: &Found) -> Option<Seen> {
+    let corners = found.corners;
     let first = corners.first()?;
     let mut seen = Seen {
         lo: first[0],
@@ -349,12 +355,20 @@ fn seen_of(corners: &[[Point2<f64>; 4]]) -> Option<Seen> {
         seen.largest_px = seen.largest_px.max(side);
         seen.smallest_px = seen.smallest_px.min(side);
     }
+    if found.largest_member {
+        seen.smallest_px = f64::INFINITY;
+    }
     Some(seen)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const NOTHING: Found = Found {
+        corners: &[],
+        largest_member: false,
+    };
 
     fn square(x: f64, y: f64, side: f64) -> [Point2<f64>; 4] {
         [
@@ -367,7 +381,13 @@ mod tests {
 
     fn tracked(corners: &[[Point2<f64>; 4]]) -> Track {
         let mut t = Track::default();
-        t.update(&Found { corners }, true);
+        t.update(
+            &Found {
+                corners,
+                largest_member: false,
+            },
+            true,
+        );
         t
     }
 
@@ -399,25 +419,26 @@ mod tests {
         let mut plans = Vec::new();
         for _ in 0..9 {
             plans.push(t.plan(&cfg, 960, 720));
-            t.update(&Found { corners: &[] }, true);
+            t.update(&NOTHING, true);
         }
-        let coarse = Plan::Coarse { decimate: 3 };
+        let coarse = Plan::Coarse { decimate: 4 };
         let want = [0, 1, 1, 1, 0, 1, 1, 1, 0].map(|c| if c == 1 { coarse } else { Plan::Full });
         assert_eq!(plans, want);
         // Found, then lost: the first frame after the loss is at full resolution.
         t.update(
             &Found {
                 corners: &[square(100.0, 100.0, 50.0)],
+                largest_member: false,
             },
             true,
         );
-        t.update(&Found { corners: &[] }, false);
+        t.update(&NOTHING, false);
         assert_eq!(t.plan(&cfg, 960, 720), Plan::Full);
         let flat = RoiConfig {
             search_decimate: 1,
             ..cfg
         };
-        t.update(&Found { corners: &[] }, true);
+        t.update(&NOTHING, true);
         assert_eq!(t.plan(&flat, 960, 720), Plan::Full);
     }
 
@@ -446,11 +467,19 @@ mod tests {
             4,
             "capped at max_decimate"
         );
-        // A 500 px outer tag would allow 4; its 50 px inner tag caps it at 2.
-        assert_eq!(
-            dec(&[square(100.0, 100.0, 500.0), square(325.0, 325.0, 50.0)]),
-            2
+        // A 500 px tag would allow 4; a 50 px inner tag caps it at 2, unless the pad's largest
+        // member is the one seen.
+        let nested = [square(100.0, 100.0, 500.0), square(325.0, 325.0, 50.0)];
+        assert_eq!(dec(&nested), 2);
+        let mut t = Track::default();
+        t.update(
+            &Found {
+                corners: &nested,
+                largest_member: true,
+            },
+            true,
         );
+        assert_eq!(planned(&t, &cfg).1, 4);
     }
 
     #[test]
@@ -475,6 +504,7 @@ mod tests {
         t.update(
             &Found {
                 corners: &[square(120.0, 110.0, 50.0)],
+                largest_member: false,
             },
             false,
         );
@@ -485,6 +515,7 @@ mod tests {
             t.update(
                 &Found {
                     corners: &[square(120.0, 110.0, 50.0)],
+                    largest_member: false,
                 },
                 false,
             );
@@ -497,11 +528,12 @@ mod tests {
         t.update(
             &Found {
                 corners: &[square(120.0, 110.0, 50.0)],
+                largest_member: false,
             },
             true,
         );
         assert!(matches!(t.plan(&cfg, 960, 720), Plan::Window { .. }));
-        t.update(&Found { corners: &[] }, true);
+        t.update(&NOTHING, true);
         assert_eq!(t.plan(&cfg, 960, 720), Plan::Full, "lost: no track");
     }
 

@@ -63,9 +63,18 @@ fn detect(det: &mut AprilTagDetector, frame: &Frame) -> Vec<MarkerObservation> {
 
 /// Same ids, and each member's corners within `ROI_CORNER_TOL_PX`.
 fn assert_same(roi: &[MarkerObservation], full: &[MarkerObservation], what: &str) {
-    let ids = |v: &[MarkerObservation]| v.iter().map(|o| o.id).collect::<Vec<_>>();
     assert_eq!(ids(roi), ids(full), "{what}");
-    for (a, b) in roi.iter().zip(full) {
+    assert_corners(roi, full, what);
+}
+
+fn ids(v: &[MarkerObservation]) -> Vec<u32> {
+    v.iter().map(|o| o.id).collect()
+}
+
+/// Each member of `roi` has the corners of the same member in `full`.
+fn assert_corners(roi: &[MarkerObservation], full: &[MarkerObservation], what: &str) {
+    for a in roi {
+        let b = full.iter().find(|b| b.id == a.id).expect("found whole too");
         for (p, q) in a.image_points.iter().zip(&b.image_points) {
             let d = (p - q).norm();
             assert!(
@@ -75,6 +84,12 @@ fn assert_same(roi: &[MarkerObservation], full: &[MarkerObservation], what: &str
             );
         }
     }
+}
+
+/// Mean side of a member's quad, pixels.
+fn side_px(o: &MarkerObservation) -> f64 {
+    let p = &o.image_points;
+    (0..4).map(|i| (p[(i + 1) % 4] - p[i]).norm()).sum::<f64>() / 4.0
 }
 
 #[test]
@@ -100,11 +115,20 @@ fn window_gives_the_full_frame_corners_from_far_to_close() {
             };
             // The offset is added back: windows away from the frame's corner are checked.
             inside += usize::from(window.x > 0 && window.y > 0);
-            assert_same(
-                &tracked,
-                &want,
-                &format!("{kind} at {dist_m} m, {window:?} decimate {decimate}"),
-            );
+            let what = format!("{kind} at {dist_m} m, {window:?} decimate {decimate}");
+            assert_corners(&tracked, &want, &what);
+            // Only members too small for the decimation may be missing, and only while the
+            // outer tag (id 2, the pad's largest) is seen.
+            let min_px = f64::from(decimate) * RoiConfig::default().min_decimated_tag_px;
+            for w in want.iter().filter(|w| !ids(&tracked).contains(&w.id)) {
+                assert!(ids(&tracked).contains(&2), "{what}: lost {}", w.id);
+                assert!(
+                    side_px(w) < min_px,
+                    "{what}: lost {}, {} px",
+                    w.id,
+                    side_px(w)
+                );
+            }
         }
         assert!(
             inside >= 2,
