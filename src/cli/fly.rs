@@ -72,6 +72,8 @@ pub struct FlyReport {
     pub discontinuity_rate: Option<f64>,
     /// Median detection time per frame, milliseconds (this machine); `None` without frames.
     pub detect_ms_median: Option<f64>,
+    /// 95th percentile of the detection time per frame, milliseconds; `None` without frames.
+    pub detect_ms_p95: Option<f64>,
     /// Median capture-to-command latency, seconds; `None` without frames.
     pub latency_s_median: Option<f64>,
     /// Median wall time from a frame's arrival to its command (detect, pose, filter,
@@ -150,8 +152,13 @@ pub fn fly_recorded(
         BuildError::Usage(m) => anyhow::Error::new(super::UsageError(m)),
         other => anyhow::Error::new(other),
     })?;
-    let mut detector = fiducial::build(args.marker, rig.source.camera(), &markers)
-        .with_context(|| format!("building the {} detector", args.marker))?;
+    let mut detector = fiducial::build_with(
+        args.marker,
+        rig.source.camera(),
+        &markers,
+        &settings.apriltag,
+    )
+    .with_context(|| format!("building the {} detector", args.marker))?;
     let run_config = RunConfig {
         pose: PoseConfig {
             ambiguity: args.ambiguity,
@@ -221,6 +228,7 @@ pub fn fly_recorded(
         wrong_candidate_rate: summary.wrong_candidate_rate,
         discontinuity_rate: summary.discontinuity_rate,
         detect_ms_median: summary.detect_ms_median,
+        detect_ms_p95: summary.detect_ms_p95,
         latency_s_median: summary.latency_s_median,
         frame_to_command_ms_p50: median(&outcome.frame_to_command_ms),
         frame_to_command_ms_p99: percentile(&outcome.frame_to_command_ms, 99.0),
