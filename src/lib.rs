@@ -17,6 +17,8 @@
 //! (what both need is in `geometry`).
 #![warn(missing_docs)]
 
+pub mod atomic_file;
+pub mod bounds;
 pub mod camera;
 pub mod cli;
 pub mod clock;

@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use fiducial_lander::cli::{self, args::Cli};
+use fiducial_lander::record::terminal::{colour_on_stderr, LogWriter};
 use fiducial_lander::vehicle::VehicleError;
 use tracing_subscriber::EnvFilter;
 
@@ -18,12 +19,15 @@ fn main() -> ExitCode {
         _ => "trace",
     };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(level));
+    // Progress bars and log lines share stderr through this one MultiProgress.
+    let terminal = indicatif::MultiProgress::new();
     tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(LogWriter::new(terminal.clone()))
+        .with_ansi(colour_on_stderr())
         .with_target(false)
         .init();
-    match cli::run(&cli) {
+    match cli::run(&cli, &terminal) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");

@@ -71,8 +71,8 @@ pub enum CalibrationError {
         /// The model the file names.
         model: String,
     },
-    /// The image size is zero.
-    #[error("{origin}: image size is {width}x{height}, both must be positive")]
+    /// The image size is zero or above the cap.
+    #[error("{origin}: image size is {width}x{height}, expected each side from 1 to {max} px (camera::MAX_IMAGE_SIDE_PX)", max = super::MAX_IMAGE_SIDE_PX)]
     ImageSize {
         /// The file.
         origin: String,
@@ -146,9 +146,11 @@ pub fn load(path: &Path) -> Result<CameraModel, CalibrationError> {
 ///
 /// # Errors
 /// Malformed YAML, unknown or missing keys, a matrix of the wrong shape, a distortion model other
-/// than `plumb_bob`, a zero image size, a non-positive or non-finite focal length, skew, or any
+/// than `plumb_bob`, an image side of zero or above [`super::MAX_IMAGE_SIDE_PX`], a non-positive or non-finite focal length, skew, or any
 /// non-finite value.
 pub fn parse(text: &str, origin: &str) -> Result<CameraModel, CalibrationError> {
+    // Editors on Windows save a byte-order mark, which YAML would read as part of the first key.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let raw: RawCalibration =
         serde_yaml_ng::from_str(text).map_err(|source| CalibrationError::Yaml {
             origin: origin.to_owned(),
@@ -156,7 +158,8 @@ pub fn parse(text: &str, origin: &str) -> Result<CameraModel, CalibrationError> 
         })?;
     let err_origin = || origin.to_owned();
 
-    if raw.image_width == 0 || raw.image_height == 0 {
+    let side = 1..=super::MAX_IMAGE_SIDE_PX;
+    if !(side.contains(&raw.image_width) && side.contains(&raw.image_height)) {
         return Err(CalibrationError::ImageSize {
             origin: err_origin(),
             width: raw.image_width,
@@ -465,7 +468,45 @@ projection_matrix:
     #[test]
     fn zero_image_size_is_rejected() {
         let e = error(&with("image_height: 720", "image_height: 0"));
-        assert_eq!(e, "cam.yaml: image size is 960x0, both must be positive");
+        assert_eq!(
+            e,
+            "cam.yaml: image size is 960x0, expected each side from 1 to 8192 px (camera::MAX_IMAGE_SIDE_PX)"
+        );
+    }
+
+    #[test]
+    fn issue_12_huge_image_sizes_are_refused_before_allocating() {
+        for (w, h) in [
+            ("4294967295", "4294967295"),
+            ("100000", "100000"),
+            ("8193", "720"),
+        ] {
+            let text = with("image_width: 960", &format!("image_width: {w}"))
+                .replace("image_height: 720", &format!("image_height: {h}"));
+            let e = error(&text);
+            assert!(e.contains("from 1 to 8192 px"), "{w}x{h}: {e}");
+        }
+        let text = with("image_width: 960", "image_width: 8192");
+        assert_eq!(parse(&text, "cam.yaml").expect("at the cap").width, 8192);
+    }
+
+    #[test]
+    fn issue_12_a_byte_order_mark_is_accepted() {
+        let text = format!("\u{feff}{VALID}");
+        let model = parse(&text, "cam.yaml").expect("a BOM is not part of the first key");
+        assert_eq!((model.width, model.height), (960, 720));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+        /// The fuzz target `calibration_yaml`, as a short test: any text is parsed or refused.
+        #[test]
+        fn arbitrary_text_is_parsed_or_refused(text in "\\PC{0,300}", cut in 0usize..400) {
+            let _ = parse(&text, "fuzz.yaml");
+            // Also prefixes of a valid file, which reach the value checks.
+            let end = VALID.char_indices().map(|(i, _)| i).take_while(|&i| i <= cut).last().unwrap_or(0);
+            let _ = parse(&VALID[..end], "fuzz.yaml");
+        }
     }
 
     #[test]

@@ -178,6 +178,11 @@ pub struct CameraModel {
     pub distortion: Distortion,
 }
 
+/// Largest image side a calibration or a WebP frame may claim, pixels: above 8K video's 7680,
+/// and a 8192 x 8192 grey frame is 64 MiB, which the renderer's and detectors' buffers sized
+/// from it can afford. A larger claim is refused before anything is allocated.
+pub const MAX_IMAGE_SIDE_PX: u32 = 8192;
+
 /// The simulated DJI Spark-like camera's resolution.
 pub const SPARK_RESOLUTION: (u32, u32) = (960, 720);
 /// The DJI Spark's horizontal field of view, degrees (about 82 deg; DJI's published 81.9).

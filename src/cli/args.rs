@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::bounds::Bounds;
 use crate::camera::spec::CameraSpec;
 use crate::fiducial;
 use crate::pose::ambiguity::AmbiguityRule;
@@ -55,7 +56,7 @@ pub struct CalibrateArgs {
     #[arg(long, value_name = "COLSxROWS", value_parser = BoardSize::parse)]
     pub board: BoardSize,
     /// Side of one printed square, metres.
-    #[arg(long = "square", value_name = "METRES")]
+    #[arg(long = "square", value_name = "METRES", value_parser = |s: &str| SQUARE_M.parse(s))]
     pub square_m: f64,
     /// The YAML to write (default: stdout).
     #[arg(long, value_name = "FILE")]
@@ -96,14 +97,15 @@ pub struct PadArgs {
     /// The fiducial system to draw.
     #[arg(long, value_enum)]
     pub marker: fiducial::Kind,
-    /// Side of the white pad at its widest, metres (the markers scale with it).
-    #[arg(long = "size", value_name = "METRES", default_value_t = crate::pad::DEFAULT_PAD_WIDTH_M, allow_negative_numbers = true)]
+    /// Side of the white pad at its widest, metres (the markers scale with it), 0.01 to 10.
+    #[arg(long = "size", value_name = "METRES", default_value_t = crate::pad::DEFAULT_PAD_WIDTH_M, allow_negative_numbers = true, value_parser = |s: &str| PAD_SIZE_M.parse(s))]
     pub size_m: f64,
-    /// Concentric tags (AprilTag 48h12 and 24h10 only; default: the system's flying pad).
-    #[arg(long, value_name = "N")]
+    /// Concentric tags (AprilTag 48h12 and 24h10 only; default: the system's flying pad), 1 to
+    /// 8, and only as many as keep the innermost tag at least 1 cm wide.
+    #[arg(long, value_name = "N", value_parser = |s: &str| NESTING_LEVELS.parse(s))]
     pub nesting_levels: Option<u32>,
-    /// PNG resolution, dots per inch.
-    #[arg(long, default_value_t = 300.0)]
+    /// PNG resolution, dots per inch, 1 to 2400.
+    #[arg(long, default_value_t = 300.0, allow_negative_numbers = true, value_parser = |s: &str| DPI.parse(s))]
     pub dpi: f64,
     /// The file to write: .svg, .pdf or .png.
     #[arg(long, value_name = "FILE")]
@@ -122,7 +124,7 @@ pub struct DetectArgs {
     #[arg(long, value_name = "FILE")]
     pub camera_calibration: Option<PathBuf>,
     /// Side of the white pad at its widest, metres (the markers scale with it, as `pad --size`).
-    #[arg(long = "size", value_name = "METRES", default_value_t = crate::pad::DEFAULT_PAD_WIDTH_M, allow_negative_numbers = true)]
+    #[arg(long = "size", value_name = "METRES", default_value_t = crate::pad::DEFAULT_PAD_WIDTH_M, allow_negative_numbers = true, value_parser = |s: &str| PAD_SIZE_M.parse(s))]
     pub size_m: f64,
     /// Write each frame as a PNG with the detections drawn into this directory.
     #[arg(long, value_name = "DIR")]
@@ -145,16 +147,17 @@ pub struct FlyArgs {
     /// Seeds the simulation (render noise, link, wind, sensors).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// The pad's yaw, degrees clockwise from facing away from the drone.
+    /// The pad's yaw, degrees clockwise from facing away from the drone, -360 to 360.
     #[arg(
         long = "pad-yaw",
         value_name = "DEG",
         default_value_t = 0.0,
-        allow_negative_numbers = true
+        allow_negative_numbers = true,
+        value_parser = |s: &str| PAD_YAW_DEG.parse(s)
     )]
     pub pad_yaw_deg: f64,
-    /// Planar distance from the start to the pad, metres.
-    #[arg(long = "start-distance", value_name = "M", default_value_t = 2.5)]
+    /// Planar distance from the start to the pad, metres, above 0 and up to 10.
+    #[arg(long = "start-distance", value_name = "M", default_value_t = 2.5, allow_negative_numbers = true, value_parser = |s: &str| START_DISTANCE_M.parse(s))]
     pub start_distance_m: f64,
     /// The simulated camera link's latency profile.
     #[arg(long, value_enum, default_value_t = LatencyProfile::Paper)]
@@ -168,12 +171,13 @@ pub struct FlyArgs {
     /// Ignore the camera attitude the vehicle reports (the paper's level-pad-only pipeline).
     #[arg(long)]
     pub no_camera_attitude: bool,
-    /// Height above the pad at which the vehicle's own landing takes over, metres
-    /// (default: per marker).
+    /// Height above the pad at which the vehicle's own landing takes over, metres, above 0 and
+    /// up to 2, and below the takeoff height (default: per marker).
     #[arg(
         long = "commit-height-m",
         value_name = "M",
-        allow_negative_numbers = true
+        allow_negative_numbers = true,
+        value_parser = |s: &str| crate::control::profile::COMMIT_HEIGHT_M.parse(s)
     )]
     pub commit_height_m: Option<f64>,
     /// A camera calibration (ROS ost.yaml) for the simulated camera instead of the DJI Spark's.
@@ -211,7 +215,7 @@ pub struct FlyArgs {
     pub synthetic_pad: Option<SyntheticPad>,
     /// Fault injection for tests: the synthetic camera hangs this many seconds after its
     /// first frame, as a stuck camera driver would.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = |s: &str| HANG_AFTER_S.parse(s))]
     pub synthetic_hang_after: Option<f64>,
     /// The address the DJI app link listens on (`--backend dji`): 0.0.0.0 for a phone on the
     /// LAN (the link has no authentication: use an isolated network).
@@ -234,6 +238,30 @@ pub struct FlyArgs {
 /// Largest `--wind-mps`, m/s: well beyond what a small quadcopter flies in, so a larger value is
 /// a typo rather than an experiment.
 pub const MAX_WIND_MPS: f64 = 15.0;
+/// `--wind-mps`, m/s.
+pub const WIND_MPS: Bounds<f64> = Bounds::new(0.0, MAX_WIND_MPS, "m/s");
+/// `--start-distance`, m: beyond 10 m the 0.30 m outer tag spans under 17 px in the Spark's
+/// 81.9 deg, 960 px view from the 1.2 m search height, too few to decode.
+pub const START_DISTANCE_M: Bounds<f64> = Bounds::above(0.0, 10.0, "m");
+/// `--pad-yaw`, deg: one turn either way; more is a typo.
+pub const PAD_YAW_DEG: Bounds<f64> = Bounds::new(-360.0, 360.0, "deg");
+/// `pad --size` and `detect --size`, m: from a 1 cm test print to a 10 m ground marking.
+pub const PAD_SIZE_M: Bounds<f64> = Bounds::new(0.01, 10.0, "m");
+/// `pad --dpi`: 2400 dpi is the finest common printer resolution; the PNG pixel cap
+/// (`pad::export::MAX_PNG_PIXELS`) limits size times dpi further.
+pub const DPI: Bounds<f64> = Bounds::new(1.0, 2400.0, "dpi");
+/// `pad --nesting-levels`: 8 levels shrink a tag 5^7 times; the physical bound (the innermost
+/// tag at least `cli::pad::MIN_TAG_SIZE_M`) refuses most of these first.
+pub const NESTING_LEVELS: Bounds<u32> = Bounds::new(1, 8, "");
+/// `experiment --landings`: 50 times the paper's 20. Every landing's records stay in memory
+/// until the figures are drawn.
+pub const LANDINGS: Bounds<u32> = Bounds::new(1, 1000, "");
+/// `experiment --jobs`: threads; more than this only adds contention.
+pub const JOBS: Bounds<usize> = Bounds::new(1, 256, "");
+/// `calibrate --square`, m: a 1 mm to 1 m chessboard square.
+pub const SQUARE_M: Bounds<f64> = Bounds::new(0.001, 1.0, "m");
+/// `--synthetic-hang-after`, s: within the simulator's flight-time limit scale (1 hour).
+pub const HANG_AFTER_S: Bounds<f64> = Bounds::new(0.0, 3600.0, "s");
 
 /// `--wind-mps`, shared by `fly` and `experiment`.
 #[derive(Debug, Clone, Copy, Args)]
@@ -244,18 +272,9 @@ pub struct WindArg {
         value_name = "MPS",
         default_value_t = 0.0,
         allow_negative_numbers = true,
-        value_parser = parse_wind_mps
+        value_parser = |s: &str| WIND_MPS.parse(s)
     )]
     pub wind_mps: f64,
-}
-
-fn parse_wind_mps(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && (0.0..=MAX_WIND_MPS).contains(&v) => Ok(v),
-        _ => Err(format!(
-            "{s:?} is not a wind speed from 0 to {MAX_WIND_MPS} m/s"
-        )),
-    }
 }
 
 fn parse_address(s: &str) -> Result<Address, String> {
@@ -325,17 +344,18 @@ pub struct ExperimentArgs {
     /// `all` (the paper's five systems) or one system.
     #[arg(long, value_name = "all|MARKER", default_value = "all", value_parser = parse_selection)]
     pub marker: MarkerSelection,
-    /// Landings per system; the pad turns 18 deg clockwise after each.
-    #[arg(long, default_value_t = 20)]
+    /// Landings per system, 1 to 1000; the pad turns 18 deg clockwise after each.
+    #[arg(long, default_value_t = 20, value_parser = |s: &str| LANDINGS.parse(s))]
     pub landings: u32,
     /// The simulated camera link's latency profile.
     #[arg(long, value_enum, default_value_t = LatencyProfile::Paper)]
     pub latency: LatencyProfile,
-    /// Landing i uses seed `seed + i` (the same seeds for every system).
+    /// Landing i uses seed `seed + i` (the same seeds for every system); `seed + landings - 1`
+    /// must fit in 64 bits.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Planar distance from the start to the pad, metres.
-    #[arg(long = "start-distance", value_name = "M", default_value_t = 2.5)]
+    /// Planar distance from the start to the pad, metres, above 0 and up to 10.
+    #[arg(long = "start-distance", value_name = "M", default_value_t = 2.5, allow_negative_numbers = true, value_parser = |s: &str| START_DISTANCE_M.parse(s))]
     pub start_distance_m: f64,
     /// The simulated wind.
     #[command(flatten)]
@@ -350,8 +370,9 @@ pub struct ExperimentArgs {
     /// the paper's, on the same seeds), `ours` or `paper`.
     #[arg(long, value_enum, default_value_t = Pipelines::Both)]
     pub pipeline: Pipelines,
-    /// Landings flown at once (default: the number of cores). Results do not depend on it.
-    #[arg(long)]
+    /// Landings flown at once, 1 to 256 (default: the number of cores). Results do not depend
+    /// on it.
+    #[arg(long, value_parser = |s: &str| JOBS.parse(s))]
     pub jobs: Option<usize>,
     /// Write per-landing records and the paper's figures into this directory.
     #[arg(long, value_name = "DIR")]

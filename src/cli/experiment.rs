@@ -187,9 +187,26 @@ fn landing_args(args: &ExperimentArgs, kind: Kind, flown: Flown, i: u32) -> FlyA
 pub fn run(
     args: &ExperimentArgs,
     interrupt: Option<&AtomicUsize>,
+    terminal: &indicatif::MultiProgress,
 ) -> anyhow::Result<ExperimentReport> {
     if args.landings == 0 {
         return Err(UsageError("--landings must be at least 1".into()).into());
+    }
+    if args
+        .seed
+        .checked_add(u64::from(args.landings - 1))
+        .is_none()
+    {
+        return Err(UsageError(format!(
+            "--seed {} with --landings {}: the last landing's seed would pass 2^64 - 1; use --seed {} or lower",
+            args.seed,
+            args.landings,
+            u64::MAX - u64::from(args.landings - 1)
+        ))
+        .into());
+    }
+    if let Some(dir) = &args.out {
+        super::fly::prepare_dir("--out", dir)?;
     }
     let jobs = match args.jobs {
         Some(0) => return Err(UsageError("--jobs must be at least 1".into()).into()),
@@ -209,7 +226,7 @@ pub fn run(
     let results: Mutex<Vec<Option<anyhow::Result<Landing>>>> =
         Mutex::new((0..work.len()).map(|_| None).collect());
     let next = AtomicUsize::new(0);
-    let bar = indicatif::ProgressBar::new(work.len() as u64);
+    let bar = terminal.add(indicatif::ProgressBar::new(work.len() as u64));
     bar.set_style(
         indicatif::ProgressStyle::with_template(
             "{elapsed_precise} [{bar:40}] {pos}/{len} landings {msg}",
@@ -227,7 +244,7 @@ pub fn run(
                 let Some(&(kind, f, i)) = work.get(n) else {
                     break;
                 };
-                let outcome = fly_recorded(&landing_args(args, kind, f, i), false, interrupt)
+                let outcome = fly_recorded(&landing_args(args, kind, f, i), None, interrupt)
                     .map(|(report, records)| Landing { report, records })
                     .with_context(|| format!("{kind} landing {}", i + 1));
                 bar.set_message(kind.name());
@@ -295,8 +312,9 @@ pub fn run(
             .collect();
         plots::discontinuity_rates_png(&rates, dir.join("discontinuity_rates.png"))?;
         let json = serde_json::to_string_pretty(&json_value(&report))?;
-        std::fs::write(dir.join("results.json"), json)
-            .with_context(|| format!("writing {}", dir.display()))?;
+        let path = dir.join("results.json");
+        crate::atomic_file::write(&path, json.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(report)
 }

@@ -1,6 +1,5 @@
 //! `fly`: one landing in the built-in simulator, with its outcome as a report.
 
-use std::io::IsTerminal;
 use std::path::Path;
 use std::sync::atomic::AtomicUsize;
 use std::time::Instant;
@@ -50,6 +49,8 @@ pub struct FlyReport {
     pub touchdown_error_m: Option<f64>,
     /// Simulated seconds from the start to touchdown.
     pub time_to_land_s: Option<f64>,
+    /// Seconds on the run clock (simulated in the simulator) from the start to the end.
+    pub flight_s: f64,
     /// Why the run ended.
     pub stop: StopReason,
     /// The last phase reached.
@@ -93,28 +94,76 @@ pub fn scenario(args: &FlyArgs) -> Scenario {
     s
 }
 
-/// Flies one landing as the flags say.
+/// Flies one landing as the flags say; its progress line joins `terminal` (drawn only on a
+/// terminal, and not with `--json`).
 ///
 /// # Errors
-/// Bad flags or files (named), or a failure of the detector or the simulated vehicle.
-pub fn fly(args: &FlyArgs, interrupt: Option<&AtomicUsize>) -> anyhow::Result<FlyReport> {
-    let show_progress = std::io::stderr().is_terminal() && !args.json;
-    let (report, records) = fly_recorded(args, show_progress, interrupt)?;
+/// Bad flags or files (named), an output that cannot be written (before the flight), or a
+/// failure of the detector or the simulated vehicle.
+pub fn fly(
+    args: &FlyArgs,
+    interrupt: Option<&AtomicUsize>,
+    terminal: &indicatif::MultiProgress,
+) -> anyhow::Result<FlyReport> {
+    prepare_outputs(args)?;
+    let bar = (!args.json).then(|| terminal.add(indicatif::ProgressBar::new_spinner()));
+    let flown = fly_recorded(args, bar.as_ref(), interrupt);
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    let (report, records) = flown?;
     if let Some(dir) = &args.log {
         write_log(dir, &records)?;
     }
     Ok(report)
 }
 
-/// Flies one landing and returns its report with the per-tick records; `show_progress` draws a
-/// one-line progress indicator on stderr; a signal number stored in `interrupt` stops the run.
+/// Proves every output the flags name writable before the first frame, so a flight is never
+/// flown only to lose its records at the end.
+///
+/// # Errors
+/// A usage error naming the flag and the path.
+pub fn prepare_outputs(args: &FlyArgs) -> anyhow::Result<()> {
+    let tlog_dir = args.tlog.as_deref().map(|p| match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    });
+    let dirs = [
+        ("--log", args.log.as_deref()),
+        ("--save-frames", args.save_frames.as_deref()),
+        ("--tlog", tlog_dir),
+    ];
+    for (flag, dir) in dirs {
+        if let Some(dir) = dir {
+            prepare_dir(flag, dir)?;
+        }
+    }
+    Ok(())
+}
+
+/// Creates `dir` and proves it writable.
+///
+/// # Errors
+/// A usage error naming `flag` and `dir`.
+pub fn prepare_dir(flag: &str, dir: &Path) -> anyhow::Result<()> {
+    crate::atomic_file::ensure_writable_dir(dir).map_err(|e| {
+        super::UsageError(format!(
+            "{flag} {}: cannot write there ({e}); nothing was flown",
+            dir.display()
+        ))
+        .into()
+    })
+}
+
+/// Flies one landing and returns its report with the per-tick records; `progress` (a spinner)
+/// shows the time, phase and height; a signal number stored in `interrupt` stops the run.
 /// `--log` is left to the caller.
 ///
 /// # Errors
 /// As [`fly`].
 pub fn fly_recorded(
     args: &FlyArgs,
-    show_progress: bool,
+    progress: Option<&indicatif::ProgressBar>,
     interrupt: Option<&AtomicUsize>,
 ) -> anyhow::Result<(FlyReport, Vec<FrameRecord>)> {
     let settings = config::settings(args.config.as_deref(), args.marker, args.commit_height_m)?;
@@ -155,13 +204,13 @@ pub fn fly_recorded(
         ..RunConfig::default()
     };
     let mut progress = |r: &FrameRecord| {
-        if show_progress && r.frame_seq.is_some_and(|s| s.is_multiple_of(10)) {
-            eprint!(
-                "\r  t = {:6.1} s  {:<15} height {:4.2} m  ",
+        if let Some(bar) = progress.filter(|_| r.frame_seq.is_some_and(|s| s.is_multiple_of(10))) {
+            bar.set_message(format!(
+                "t = {:6.1} s  {:<15} height {:4.2} m",
                 r.time_s,
                 r.phase.name(),
                 r.height_m
-            );
+            ));
         }
     };
     let wall = Instant::now();
@@ -182,11 +231,7 @@ pub fn fly_recorded(
         interrupt,
         progress: &mut progress,
     };
-    let outcome = runner::run(parts, &markers, &run_config, hooks);
-    if show_progress {
-        eprintln!();
-    }
-    let outcome = outcome?;
+    let outcome = runner::run(parts, &markers, &run_config, hooks)?;
     let wall_s = wall.elapsed().as_secs_f64();
     let touchdown = rig.truth.as_ref().and_then(|t| t.touchdown());
     let summary = RunSummary::from_records(&outcome.records);
@@ -203,6 +248,7 @@ pub fn fly_recorded(
         on_pad: touchdown.is_some_and(|t| t.on_pad),
         touchdown_error_m: touchdown.map(|t| t.error_m),
         time_to_land_s: touchdown.map(|t| t.time_s),
+        flight_s: end_s,
         stop: outcome.stop,
         final_phase: outcome.final_phase.name(),
         phase_durations_s: summary.phase_durations_s,
@@ -359,9 +405,14 @@ pub fn summary_line(r: &FlyReport) -> String {
                 "control was taken away in {}: nothing more was commanded",
                 r.final_phase
             ),
+            // The simulator ends its frames at its flight-time limit; a real camera's end.
+            StopReason::StreamEnded if r.latency.is_some() => format!(
+                "did not land: gave up after {:.0} s of simulated flight, in {}",
+                r.flight_s, r.final_phase
+            ),
             StopReason::StreamEnded => format!(
-                "did not land: the frames ended in {} (the simulator gives up after its time limit)",
-                r.final_phase
+                "did not land: the camera's frames ended after {:.0} s, in {}",
+                r.flight_s, r.final_phase
             ),
             StopReason::Landed => {
                 "landed: the vehicle reported the touchdown (no truth here to judge where)".into()

@@ -40,15 +40,16 @@ pub fn fly_exit_code(report: &fly::FlyReport) -> u8 {
     }
 }
 
-/// Runs the parsed command line.
+/// Runs the parsed command line; progress bars join `terminal`, whose `suspend` the log writer
+/// uses, so progress and log lines never overwrite each other.
 ///
 /// # Errors
 /// Whatever the subcommand failed with.
-pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
+pub fn run(cli: &Cli, terminal: &indicatif::MultiProgress) -> anyhow::Result<ExitCode> {
     match &cli.command {
         CommandArgs::Fly(a) => {
             let interrupt = signals::install()?;
-            let report = fly::fly(a, Some(&interrupt))?;
+            let report = fly::fly(a, Some(&interrupt), terminal)?;
             eprintln!("{}", fly::summary_line(&report));
             if a.json {
                 println!("{}", serde_json::to_string(&report)?);
@@ -57,7 +58,7 @@ pub fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
         }
         CommandArgs::Experiment(a) => {
             let interrupt = signals::install()?;
-            let report = experiment::run(a, Some(&interrupt))?;
+            let report = experiment::run(a, Some(&interrupt), terminal)?;
             if a.json {
                 println!(
                     "{}",

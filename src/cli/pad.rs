@@ -9,30 +9,50 @@ use super::UsageError;
 use crate::pad::export::{write_pad, ExportError, ExportOptions};
 use crate::pad::{Pad, PadConfig};
 
+/// The smallest tag the `pad` command prints, metres: at the 0.2 m commit height of the nested
+/// pads the Spark's camera (fx about 553 px) sees 1 cm as about 28 px, and its cells stay above
+/// 1 mm, which an office printer prints sharp. `--nesting-levels` stops where the innermost tag
+/// would be smaller.
+pub const MIN_TAG_SIZE_M: f64 = 0.01;
+
 /// Writes the pad the flags describe.
 ///
 /// # Errors
-/// A size, nesting or extension the pad cannot have (usage errors), or a failed write.
+/// A nesting the pad cannot have or an extension (usage errors), or a failed write. The size,
+/// dpi and nesting depth were bounded by their parsers.
 pub fn write(args: &PadArgs) -> anyhow::Result<()> {
-    if !(args.size_m.is_finite() && args.size_m > 0.0) {
-        return Err(UsageError(format!(
-            "--size {} must be a positive length in metres",
-            args.size_m
-        ))
-        .into());
-    }
-    if !(args.dpi.is_finite() && args.dpi > 0.0) {
-        return Err(UsageError(format!("--dpi {} must be positive", args.dpi)).into());
-    }
     let mut config = PadConfig {
         width_m: args.size_m,
         ..PadConfig::default_for(args.marker)
     };
     if let Some(n) = args.nesting_levels {
+        if args.marker.is_whycode() {
+            return Err(UsageError(format!(
+                "--nesting-levels is for the nested AprilTag pads (apriltag-48h12, apriltag-24h10); a {} pad has no nested tags",
+                args.marker.name()
+            ))
+            .into());
+        }
         config = PadConfig::nested(args.size_m, n);
     }
     let pad =
         Pad::new(args.marker, &config).context(UsageError(format!("--marker {}", args.marker)))?;
+    let smallest_m = pad
+        .markers()
+        .iter()
+        .map(|m| m.size_m)
+        .fold(f64::INFINITY, f64::min);
+    // Only a depth the user asked for: the default pads are the flying pads at any size.
+    if args.nesting_levels.is_some() && smallest_m < MIN_TAG_SIZE_M {
+        return Err(UsageError(format!(
+            "--size {} with {} nesting levels: the innermost tag would be {:.2} mm, below the {} mm the camera and a printer resolve; use fewer levels or a larger pad",
+            args.size_m,
+            config.nesting_levels,
+            smallest_m * 1000.0,
+            MIN_TAG_SIZE_M * 1000.0
+        ))
+        .into());
+    }
     let options = ExportOptions {
         dpi: args.dpi,
         ..ExportOptions::default()

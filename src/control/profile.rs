@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::bounds::Bounds;
 use crate::types::Command;
 
 /// Output limits. The defaults are the paper's, chosen for a small DJI Spark with up to 2 s of
@@ -163,20 +164,62 @@ impl Default for ControlConfig {
     }
 }
 
+/// Fastest planar, descent or climb speed a configuration may allow, m/s: the DJI app's own
+/// range for each velocity channel (dji-app-link.md §4.2, ±1 m/s), the vehicle profile the
+/// defaults come from. A wider limit would be clamped by the app, not by us.
+pub const MAX_SPEED_MPS: f64 = 1.0;
+/// Fastest yaw rate a configuration may allow, deg/s: the app's ±50 deg/s (dji-app-link.md §4.2).
+pub const MAX_YAW_RATE_DPS: f64 = 50.0;
+/// Fastest gimbal tilt rate a configuration may allow, deg/s: the app's ±100 deg/s
+/// (dji-app-link.md §4.2).
+pub const MAX_GIMBAL_RATE_DPS: f64 = 100.0;
+/// The gimbal's mechanical tilt range, degrees: the DJI Spark's 0 (forward) to -85 (down)
+/// (method.md §2, the search row).
+pub const GIMBAL_RANGE_DEG: Bounds<f64> = Bounds::new(-85.0, 0.0, "deg");
+/// Takeoff (search) height, m: the Spark's automatic takeoff is 1.2 m (dji-app-link.md, the `precision_hover` event);
+/// above 10 m the 0.36 m pad spans under 20 px in its 960 px view, too small to search for.
+pub const TAKEOFF_HEIGHT_M: Bounds<f64> = Bounds::above(0.0, 10.0, "m");
+/// Landing-commit height, m: four times the highest per-marker default (0.5 m); from higher the
+/// vehicle's own blind landing is no longer a precision landing.
+pub const COMMIT_HEIGHT_M: Bounds<f64> = Bounds::above(0.0, 2.0, "m");
+
 impl ControlConfig {
-    /// Checks every value's range.
+    /// Checks every value's range; the limits no wider than the vehicle profile's hardware.
     ///
     /// # Errors
-    /// The first field out of range, named with its value.
+    /// The first field out of range, named with its value and the allowed range.
     pub fn validate(&self) -> Result<(), String> {
         let l = &self.limits;
+        let speed = Bounds::above(0.0, MAX_SPEED_MPS, "m/s");
+        let yaw = Bounds::above(0.0, MAX_YAW_RATE_DPS, "deg/s");
+        let tilt = Bounds::above(0.0, MAX_GIMBAL_RATE_DPS, "deg/s");
+        let bounded = [
+            ("limits.forward_mps", l.forward_mps, speed),
+            ("limits.right_mps", l.right_mps, speed),
+            ("limits.descent_mps", l.descent_mps, speed),
+            ("limits.yaw_rate_dps", l.yaw_rate_dps, yaw),
+            ("limits.gimbal_rate_dps", l.gimbal_rate_dps, tilt),
+            (
+                "limits.recovery_climb_mps",
+                l.recovery_climb_mps,
+                Bounds::new(0.0, MAX_SPEED_MPS, "m/s"),
+            ),
+            ("takeoff_height_m", self.takeoff_height_m, TAKEOFF_HEIGHT_M),
+            ("commit_height_m", self.commit_height_m, COMMIT_HEIGHT_M),
+            (
+                "min_search_height_m",
+                self.min_search_height_m,
+                Bounds::new(0.0, TAKEOFF_HEIGHT_M.max, "m"),
+            ),
+            ("search_tilt_rate_dps", self.search_tilt_rate_dps, tilt),
+            ("gimbal_min_deg", self.gimbal_min_deg, GIMBAL_RANGE_DEG),
+            ("gimbal_max_deg", self.gimbal_max_deg, GIMBAL_RANGE_DEG),
+        ];
+        for (name, v, bounds) in bounded {
+            bounds.check(name, v)?;
+        }
+        // Gains, radii and times have no hardware bound: the output limits clamp what they ask.
         let positive = [
-            ("limits.forward_mps", l.forward_mps),
-            ("limits.right_mps", l.right_mps),
-            ("limits.descent_mps", l.descent_mps),
-            ("limits.yaw_rate_dps", l.yaw_rate_dps),
-            ("limits.gimbal_rate_dps", l.gimbal_rate_dps),
-            ("takeoff_height_m", self.takeoff_height_m),
             ("planar_gain_per_s", self.planar_gain_per_s),
             ("yaw_gain_dps_per_rad", self.yaw_gain_dps_per_rad),
             ("tilt_gain_per_s", self.tilt_gain_per_s),
@@ -184,8 +227,6 @@ impl ControlConfig {
             ("yaw_tolerance_deg", self.yaw_tolerance_deg),
             ("descent_radius_m", self.descent_radius_m),
             ("descent_gain_per_s", self.descent_gain_per_s),
-            ("commit_height_m", self.commit_height_m),
-            ("search_tilt_rate_dps", self.search_tilt_rate_dps),
             ("search_flip_s", self.search_flip_s),
             ("lost_after_s", self.lost_after_s),
         ];
@@ -195,7 +236,6 @@ impl ControlConfig {
             }
         }
         let non_negative = [
-            ("limits.recovery_climb_mps", l.recovery_climb_mps),
             ("deadzone_radius_m", self.deadzone_radius_m),
             ("drift_gain_per_s2", self.drift_gain_per_s2),
             ("drift_bound_mps", self.drift_bound_mps),
@@ -203,23 +243,22 @@ impl ControlConfig {
             ("alignment_dwell_s", self.alignment_dwell_s),
             ("yaw_dwell_s", self.yaw_dwell_s),
             ("re_search_after_s", self.re_search_after_s),
-            ("min_search_height_m", self.min_search_height_m),
         ];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} = {v}, must be zero or more"));
             }
         }
-        if !self.search_yaw_rate_dps.is_finite() || self.search_yaw_rate_dps == 0.0 {
+        if !(self.search_yaw_rate_dps.is_finite()
+            && self.search_yaw_rate_dps != 0.0
+            && self.search_yaw_rate_dps.abs() <= MAX_YAW_RATE_DPS)
+        {
             return Err(format!(
-                "search_yaw_rate_dps = {}, must be a non-zero number",
+                "search_yaw_rate_dps = {}, expected a non-zero rate from -{MAX_YAW_RATE_DPS} to {MAX_YAW_RATE_DPS} deg/s",
                 self.search_yaw_rate_dps
             ));
         }
-        if !(self.gimbal_min_deg.is_finite()
-            && self.gimbal_max_deg.is_finite()
-            && self.gimbal_min_deg < self.gimbal_max_deg)
-        {
+        if self.gimbal_min_deg >= self.gimbal_max_deg {
             return Err(format!(
                 "gimbal_min_deg = {} must be below gimbal_max_deg = {}",
                 self.gimbal_min_deg, self.gimbal_max_deg

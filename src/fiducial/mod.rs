@@ -108,6 +108,14 @@ pub enum Kind {
 }
 
 impl Kind {
+    /// A WhyCode system (its pads carry rings, never nested tags).
+    pub fn is_whycode(self) -> bool {
+        matches!(
+            self,
+            Kind::WhycodeOrig | Kind::WhycodeEllipse | Kind::WhycodeMulti
+        )
+    }
+
     /// The CLI and JSON name.
     pub fn name(self) -> &'static str {
         match self {

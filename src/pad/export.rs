@@ -11,7 +11,6 @@
 //! ([`Pad::reflectance`]) at each pixel centre.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
@@ -32,8 +31,8 @@ const BAR_MM: f64 = 2.5;
 const STROKE_MM: f64 = 0.2;
 /// Grey of the cut outline (0 black, 1 white): visible, but not mistaken for the pad's ink.
 const OUTLINE_GREY: f64 = 0.6;
-/// Largest PNG the exporter will allocate, pixels (about 256 MB of grey).
-const MAX_PNG_PIXELS: u64 = 1 << 28;
+/// Largest PNG the exporter will allocate, pixels (256 MiB of grey).
+pub const MAX_PNG_PIXELS: u64 = 1 << 28;
 
 /// How the sheet is produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -154,7 +153,10 @@ pub fn write_pad(pad: &Pad, path: &Path, options: &ExportOptions) -> Result<(), 
             source,
         },
     })?;
-    write_atomically(path, &bytes)
+    crate::atomic_file::write(path, &bytes).map_err(|source| ExportError::Io {
+        path: path.to_owned(),
+        source,
+    })
 }
 
 /// Why encoding failed, before a path is attached.
@@ -193,44 +195,20 @@ pub fn encode(pad: &Pad, format: Format, options: &ExportOptions) -> Result<Vec<
         }
     }
     let sheet = Sheet::new(pad, options.margin_mm);
+    // A width near f64::MAX is finite in metres but not in millimetres on the sheet.
+    for (what, value) in [
+        ("sheet width_mm", sheet.width_mm),
+        ("sheet height_mm", sheet.height_mm),
+    ] {
+        if !value.is_finite() {
+            return Err(EncodeError::Size { what, value });
+        }
+    }
     match format {
         Format::Svg => Ok(sheet.svg().into_bytes()),
         Format::Pdf => Ok(sheet.pdf()),
         Format::Png => sheet.png(options.dpi),
     }
-}
-
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
-    let io = |source| ExportError::Io {
-        path: path.to_owned(),
-        source,
-    };
-    let name = path.file_name().ok_or_else(|| {
-        io(std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            "not a file name",
-        ))
-    })?;
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let temp = dir.join(format!(
-        ".{}.{}.tmp",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut file = std::fs::File::create(&temp)?;
-        file.write_all(bytes)?;
-        file.sync_all()?;
-        std::fs::rename(&temp, path)
-    })();
-    if result.is_err() {
-        // Best effort: the temporary may not exist if creating it failed.
-        let _ = std::fs::remove_file(&temp);
-    }
-    result.map_err(io)
 }
 
 /// One thing drawn on the sheet, in millimetres from the sheet's top-left corner, y down.
@@ -517,9 +495,19 @@ impl<'p> Sheet<'p> {
 
     fn png(&self, dpi: f64) -> Result<Vec<u8>, EncodeError> {
         let px_per_mm = dpi / MM_PER_INCH;
-        let width = (self.width_mm * px_per_mm).round() as u64;
-        let height = (self.height_mm * px_per_mm).round() as u64;
-        if width == 0 || height == 0 || width * height > MAX_PNG_PIXELS {
+        // In f64 before any cast: a cast saturates, and a product of saturated sides wraps.
+        let (width_f, height_f) = (
+            (self.width_mm * px_per_mm).round(),
+            (self.height_mm * px_per_mm).round(),
+        );
+        let (width, height) = (width_f as u64, height_f as u64);
+        let fits = width_f >= 1.0
+            && height_f >= 1.0
+            && width_f * height_f <= MAX_PNG_PIXELS as f64
+            && width
+                .checked_mul(height)
+                .is_some_and(|n| n <= MAX_PNG_PIXELS);
+        if !fits {
             return Err(EncodeError::TooLarge { width, height });
         }
         let (w, h) = (width as usize, height as usize);
@@ -824,6 +812,22 @@ mod tests {
     }
 
     #[test]
+    fn issue_12_a_pad_too_wide_for_the_sheet_is_refused_in_every_format() {
+        let huge = Pad::new(
+            Kind::AprilTag48h12,
+            &PadConfig {
+                width_m: 1e308,
+                ..PadConfig::default()
+            },
+        )
+        .expect("finite in metres");
+        for format in [Format::Svg, Format::Pdf, Format::Png] {
+            let e = encode(&huge, format, &ExportOptions::default()).expect_err("infinite mm");
+            assert!(matches!(e, EncodeError::Size { value, .. } if value.is_infinite()));
+        }
+    }
+
+    #[test]
     fn errors_name_the_problem_and_leave_no_file() {
         let pad = pad();
         let dir = crate::test_support::TempDir::new("export-errors");
@@ -855,6 +859,19 @@ mod tests {
         )
         .expect_err("huge");
         assert!(matches!(e, ExportError::TooLarge { .. }), "{e}");
+        // issue 12: sides that saturate the cast to u64 must not wrap their product.
+        for dpi in [1e20, 1.8446744073709552e19, f64::MAX] {
+            let e = write_pad(
+                &pad,
+                &dir.file("pad.png"),
+                &ExportOptions {
+                    dpi,
+                    ..ExportOptions::default()
+                },
+            )
+            .expect_err("huge");
+            assert!(matches!(e, ExportError::TooLarge { .. }), "{dpi}: {e}");
+        }
         let missing = dir.path().join("no-such-dir").join("pad.svg");
         let e = write_pad(&pad, &missing, &ExportOptions::default()).expect_err("no dir");
         assert!(

@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 use serde::de::{self, Deserialize, Visitor};
 
 use super::FrameRecord;
+use crate::atomic_file::AtomicFile;
 
 /// Why records could not be written or read. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -139,23 +140,24 @@ impl<'de> de::Deserializer<'de> for FieldNames<'_> {
 /// Writes [`FrameRecord`]s to a CSV file through a buffer: the header on creation, then one row
 /// per [`write`](Self::write).
 ///
-/// Rows sit in the buffer until it fills, [`flush`](Self::flush) or [`finish`](Self::finish);
-/// dropping the recorder flushes too but cannot report an error, so call `finish`.
+/// Rows go to a temporary file beside `path`; [`finish`](Self::finish) renames it into place, so
+/// the CSV appears whole or not at all. A recorder dropped without `finish` leaves no file.
 #[derive(Debug)]
 pub struct CsvRecorder {
     path: PathBuf,
-    out: csv::Writer<File>,
+    out: csv::Writer<AtomicFile>,
     rows: u64,
 }
 
 impl CsvRecorder {
-    /// Creates (or truncates) `path` and writes the header.
+    /// Starts `path` (a temporary beside it, renamed over it by [`finish`](Self::finish)) and
+    /// writes the header.
     ///
     /// # Errors
     /// [`RecordError::Write`] naming `path` when the file cannot be created or written.
     pub fn create(path: impl AsRef<Path>) -> Result<Self, RecordError> {
         let path = path.as_ref().to_path_buf();
-        let file = match File::create(&path) {
+        let file = match AtomicFile::create(&path) {
             Ok(f) => f,
             Err(e) => {
                 return Err(RecordError::Write {
@@ -211,13 +213,19 @@ impl CsvRecorder {
         })
     }
 
-    /// Flushes and closes the file; returns the number of rows written.
+    /// Flushes the rows and puts the file in place; returns the number of rows written.
     ///
     /// # Errors
-    /// [`RecordError::Write`] when the buffered rows cannot be written.
-    pub fn finish(mut self) -> Result<u64, RecordError> {
-        self.flush()?;
-        Ok(self.rows)
+    /// [`RecordError::Write`] when the buffered rows cannot be written or the file renamed.
+    pub fn finish(self) -> Result<u64, RecordError> {
+        let CsvRecorder { path, out, rows } = self;
+        let io = |e: std::io::Error| RecordError::Write {
+            path: path.clone(),
+            source: e.into(),
+        };
+        let file = out.into_inner().map_err(|e| io(e.into_error()))?;
+        file.commit().map_err(io)?;
+        Ok(rows)
     }
 }
 

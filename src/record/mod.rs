@@ -19,6 +19,7 @@ pub mod csv;
 pub mod metrics;
 mod plot_text;
 pub mod plots;
+pub mod terminal;
 
 use crate::control::phase::Phase;
 

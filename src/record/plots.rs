@@ -149,18 +149,22 @@ fn render(
             message: e.to_string(),
         })?;
     }
-    image::save_buffer_with_format(
-        path,
+    let mut png = std::io::Cursor::new(Vec::new());
+    let write_error = |source| PlotError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    image::write_buffer_with_format(
+        &mut png,
         &buf,
         w,
         h,
         image::ExtendedColorType::Rgb8,
         image::ImageFormat::Png,
     )
-    .map_err(|source| PlotError::Write {
-        path: path.to_path_buf(),
-        source,
-    })
+    .map_err(write_error)?;
+    crate::atomic_file::write(path, png.get_ref())
+        .map_err(|e| write_error(image::ImageError::IoError(e)))
 }
 
 /// How a series is drawn.

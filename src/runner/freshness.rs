@@ -50,11 +50,9 @@ impl LoopConfig {
     /// The first field that is out of range, named, with its range.
     pub fn validate(&self) -> Result<(), String> {
         let positive = |name: &str, v: f64, max: f64| {
-            if v.is_finite() && v > 0.0 && v <= max {
-                Ok(())
-            } else {
-                Err(format!("loop.{name} = {v} must be in (0, {max}]"))
-            }
+            crate::bounds::Bounds::above(0.0, max, "")
+                .check(&format!("loop.{name}"), v)
+                .map(|_| ())
         };
         positive("control_rate_hz", self.control_rate_hz, 200.0)?;
         positive("frame_timeout_s", self.frame_timeout_s, 5.0)?;

@@ -138,11 +138,9 @@ pub enum VehicleError {
 /// # Errors
 /// The setting named, with its range.
 pub fn check_setting(table: &str, name: &str, v: f64, min: f64, max: f64) -> Result<(), String> {
-    if v.is_finite() && v >= min && v <= max {
-        Ok(())
-    } else {
-        Err(format!("{table}.{name} = {v} must be in [{min}, {max}]"))
-    }
+    crate::bounds::Bounds::new(min, max, "")
+        .check(&format!("{table}.{name}"), v)
+        .map(|_| ())
 }
 
 /// The vehicle backends. Also the CLI's `--backend` values.

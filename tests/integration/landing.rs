@@ -207,7 +207,7 @@ fn nested_24h10_pad_keeps_detecting_below_0_4_m() {
             "--pad-yaw",
             "18",
         ]),
-        false,
+        None,
         None,
     )
     .expect("flight runs");

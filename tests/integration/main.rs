@@ -1,5 +1,6 @@
 //! The one integration-test binary: one module per area.
 
+mod bad_input;
 mod cli;
 mod detect;
 mod dji_double;
