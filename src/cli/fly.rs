@@ -420,3 +420,62 @@ pub fn summary_line(r: &FlyReport) -> String {
         },
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A simulated flight that ran out of time without a detection, summarised from records
+    /// with no frames.
+    fn gave_up() -> FlyReport {
+        let summary = RunSummary::from_records(&[]);
+        FlyReport {
+            backend: "sim",
+            marker: "apriltag-48h12",
+            seed: 1,
+            latency: Some("paper"),
+            pad_yaw_deg: Some(0.0),
+            start_distance_m: Some(2.5),
+            landed: false,
+            on_pad: false,
+            touchdown_error_m: None,
+            time_to_land_s: None,
+            flight_s: 300.0,
+            stop: StopReason::StreamEnded,
+            final_phase: "search",
+            phase_durations_s: summary.phase_durations_s,
+            searches: summary.searches,
+            pad_losses: 0,
+            frames: summary.frames,
+            detections: summary.detections,
+            wrong_candidate_rate: summary.wrong_candidate_rate,
+            discontinuity_rate: summary.discontinuity_rate,
+            detect_ms_median: summary.detect_ms_median,
+            latency_s_median: summary.latency_s_median,
+            sim_speed: None,
+        }
+    }
+
+    #[test]
+    fn issue_12_the_end_of_a_flight_is_said_in_words() {
+        let r = gave_up();
+        assert_eq!(
+            summary_line(&r),
+            "did not land: gave up after 300 s of simulated flight, in search"
+        );
+        let real = FlyReport {
+            latency: None,
+            ..r
+        };
+        assert!(summary_line(&real).starts_with("did not land: the camera's frames ended"));
+    }
+
+    #[test]
+    fn issue_12_rates_without_detections_are_null_in_json() {
+        let json = serde_json::to_value(gave_up()).expect("serialises");
+        for key in ["wrong_candidate_rate", "discontinuity_rate", "detect_ms_median"] {
+            assert_eq!(json[key], serde_json::Value::Null, "{key}: {json}");
+        }
+        assert_eq!(json["stop"], "stream_ended");
+    }
+}
