@@ -101,7 +101,7 @@ pub struct PadArgs {
     #[arg(long = "size", value_name = "METRES", default_value_t = crate::pad::DEFAULT_PAD_WIDTH_M, allow_negative_numbers = true, value_parser = |s: &str| PAD_SIZE_M.parse(s))]
     pub size_m: f64,
     /// Concentric tags (AprilTag 48h12 and 24h10 only; default: the system's flying pad), 1 to
-    /// 8, and only as many as keep the innermost tag at least 1 cm wide.
+    /// 8, and only as many as keep the innermost tag at least 5 mm wide.
     #[arg(long, value_name = "N", value_parser = |s: &str| NESTING_LEVELS.parse(s))]
     pub nesting_levels: Option<u32>,
     /// PNG resolution, dots per inch, 1 to 2400.

@@ -94,13 +94,23 @@ pub fn scenario(args: &FlyArgs) -> Scenario {
     s
 }
 
+/// Flies one landing as the flags say, without a progress line.
+///
+/// # Errors
+/// As [`fly_with_progress`].
+pub fn fly(args: &FlyArgs, interrupt: Option<&AtomicUsize>) -> anyhow::Result<FlyReport> {
+    let hidden =
+        indicatif::MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden());
+    fly_with_progress(args, interrupt, &hidden)
+}
+
 /// Flies one landing as the flags say; its progress line joins `terminal` (drawn only on a
 /// terminal, and not with `--json`).
 ///
 /// # Errors
 /// Bad flags or files (named), an output that cannot be written (before the flight), or a
 /// failure of the detector or the simulated vehicle.
-pub fn fly(
+pub fn fly_with_progress(
     args: &FlyArgs,
     interrupt: Option<&AtomicUsize>,
     terminal: &indicatif::MultiProgress,
@@ -463,17 +473,18 @@ mod tests {
             summary_line(&r),
             "did not land: gave up after 300 s of simulated flight, in search"
         );
-        let real = FlyReport {
-            latency: None,
-            ..r
-        };
+        let real = FlyReport { latency: None, ..r };
         assert!(summary_line(&real).starts_with("did not land: the camera's frames ended"));
     }
 
     #[test]
     fn issue_12_rates_without_detections_are_null_in_json() {
         let json = serde_json::to_value(gave_up()).expect("serialises");
-        for key in ["wrong_candidate_rate", "discontinuity_rate", "detect_ms_median"] {
+        for key in [
+            "wrong_candidate_rate",
+            "discontinuity_rate",
+            "detect_ms_median",
+        ] {
             assert_eq!(json[key], serde_json::Value::Null, "{key}: {json}");
         }
         assert_eq!(json["stop"], "stream_ended");

@@ -49,7 +49,7 @@ pub fn run(cli: &Cli, terminal: &indicatif::MultiProgress) -> anyhow::Result<Exi
     match &cli.command {
         CommandArgs::Fly(a) => {
             let interrupt = signals::install()?;
-            let report = fly::fly(a, Some(&interrupt), terminal)?;
+            let report = fly::fly_with_progress(a, Some(&interrupt), terminal)?;
             eprintln!("{}", fly::summary_line(&report));
             if a.json {
                 println!("{}", serde_json::to_string(&report)?);

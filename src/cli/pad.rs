@@ -9,11 +9,11 @@ use super::UsageError;
 use crate::pad::export::{write_pad, ExportError, ExportOptions};
 use crate::pad::{Pad, PadConfig};
 
-/// The smallest tag the `pad` command prints, metres: at the 0.2 m commit height of the nested
-/// pads the Spark's camera (fx about 553 px) sees 1 cm as about 28 px, and its cells stay above
-/// 1 mm, which an office printer prints sharp. `--nesting-levels` stops where the innermost tag
-/// would be smaller.
-pub const MIN_TAG_SIZE_M: f64 = 0.01;
+/// The smallest tag `--nesting-levels` may make, metres: two thirds of the paper's pad's
+/// innermost tag (7.2 mm). Its cells of about 0.6 mm are still 7 dots of a 300 dpi printer, and
+/// at the nested pads' 0.2 m commit height the Spark's camera (fx about 553 px) sees it 14 px
+/// wide; smaller tags neither print nor detect.
+pub const MIN_TAG_SIZE_M: f64 = 0.005;
 
 /// Writes the pad the flags describe.
 ///

@@ -137,7 +137,7 @@ fn issue_12_nesting_is_bounded_by_the_smallest_printable_tag() {
             "--out",
             out,
         ],
-        &["innermost tag would be 1.44 mm", "10 mm"],
+        &["innermost tag would be 1.44 mm", "5 mm"],
     );
     refused(
         &[
@@ -226,7 +226,7 @@ fn issue_12_unwritable_outputs_are_refused_before_the_flight() {
             "--backend",
             "mavlink",
             "--connect",
-            "udpin:127.0.0.1:0",
+            "udpin:127.0.0.1:14550",
             "--tlog",
             path_str(&tlog),
         ],
