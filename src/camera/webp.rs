@@ -11,6 +11,8 @@
 
 use image::GrayImage;
 
+use super::MAX_IMAGE_SIDE_PX;
+
 /// Why a payload is not a frame.
 #[derive(Debug, thiserror::Error)]
 pub enum WebpError {
@@ -19,6 +21,14 @@ pub enum WebpError {
     NotWebp {
         /// The payload's length.
         len: usize,
+    },
+    /// The header claims a side above [`MAX_IMAGE_SIDE_PX`]: refused before any allocation.
+    #[error("a {width}x{height} WebP image is larger than the {MAX_IMAGE_SIDE_PX} px cap on a side")]
+    TooLarge {
+        /// Width the header gives, pixels.
+        width: u32,
+        /// Height the header gives, pixels.
+        height: u32,
     },
     /// The header is read but the image data does not decode.
     #[error("a {width}x{height} WebP image of {len} bytes does not decode (corrupt or truncated)")]
@@ -35,7 +45,8 @@ pub enum WebpError {
 /// Decodes a WebP payload to grey (the app sends R = G = B, so the luma is the grey).
 ///
 /// # Errors
-/// When the bytes are not a WebP image that decodes ([`WebpError`]).
+/// When the bytes are not a WebP image that decodes, or claim a side above
+/// [`MAX_IMAGE_SIDE_PX`] ([`WebpError`]).
 pub fn decode_grey(bytes: &[u8]) -> Result<GrayImage, WebpError> {
     let mut out = GrayImage::new(0, 0);
     GreyDecoder::default().decode_into(bytes, &mut out)?;
@@ -62,6 +73,9 @@ impl GreyDecoder {
             return Err(WebpError::NotWebp { len: bytes.len() });
         }
         let (width, height) = (w as u32, h as u32);
+        if width > MAX_IMAGE_SIDE_PX || height > MAX_IMAGE_SIDE_PX {
+            return Err(WebpError::TooLarge { width, height });
+        }
         if out.dimensions() != (width, height) {
             *out = GrayImage::new(width, height);
         }
@@ -198,5 +212,42 @@ mod tests {
         }
         // Corrupt data may still decode to something; it must not panic.
         let _ = decode_grey(&flipped);
+    }
+
+    /// A lossless WebP header (RIFF, VP8L chunk, signature, 14-bit sides) of `w` x `h` pixels
+    /// followed by `body`.
+    fn vp8l(w: u32, h: u32, body: &[u8]) -> Vec<u8> {
+        let bits = (w - 1) | ((h - 1) << 14);
+        let mut chunk = vec![0x2f];
+        chunk.extend_from_slice(&bits.to_le_bytes());
+        chunk.extend_from_slice(body);
+        let mut out = b"RIFF".to_vec();
+        out.extend_from_slice(&(4 + 8 + chunk.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"WEBPVP8L");
+        out.extend_from_slice(&(chunk.len() as u32).to_le_bytes());
+        out.extend_from_slice(&chunk);
+        out
+    }
+
+    #[test]
+    fn a_frame_claiming_more_than_the_cap_is_refused() {
+        let e = decode_grey(&vp8l(16384, 16384, &[0; 16])).expect_err("above the cap");
+        assert!(
+            matches!(e, WebpError::TooLarge { width: 16384, height: 16384 }),
+            "refused by the size cap, not while decoding pixels: {e}"
+        );
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+        /// The fuzz target `webp_frames`, as a short test: any payload decodes or is refused.
+        #[test]
+        fn arbitrary_payloads_decode_or_are_refused(
+            w in 1u32..=64, h in 1u32..=64,
+            body in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..256),
+        ) {
+            let _ = decode_grey(&body);
+            let _ = decode_grey(&vp8l(w, h, &body));
+        }
     }
 }
