@@ -120,7 +120,7 @@ mod tests {
     /// A grey frame with edges, ramps and flat areas, as the app's RGB bitmap, at quality 10.
     fn payload(w: u32, h: u32) -> Vec<u8> {
         let grey = |x: u32, y: u32| -> u8 {
-            if (x / 40 + y / 40) % 2 == 0 {
+            if (x / 40 + y / 40).is_multiple_of(2) {
                 30 + (x % 40) as u8
             } else {
                 200 + (y % 40) as u8
