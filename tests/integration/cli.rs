@@ -58,7 +58,12 @@ fn an_out_of_range_setting_is_a_usage_error() {
         .output()
         .expect("runs");
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("commit_height_m"));
+    // Refused as the flag's value, with its range (issue 12), not as a settings-file field.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--commit-height-m") && err.contains("above 0 and up to 2 m"),
+        "{err}"
+    );
 }
 
 #[test]
