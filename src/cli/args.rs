@@ -253,9 +253,10 @@ pub const DPI: Bounds<f64> = Bounds::new(1.0, 2400.0, "dpi");
 /// `pad --nesting-levels`: 8 levels shrink a tag 5^7 times; the physical bound (the innermost
 /// tag at least `cli::pad::MIN_TAG_SIZE_M`) refuses most of these first.
 pub const NESTING_LEVELS: Bounds<u32> = Bounds::new(1, 8, "");
-/// `experiment --landings`: 50 times the paper's 20. Every landing's records stay in memory
-/// until the figures are drawn.
-pub const LANDINGS: Bounds<u32> = Bounds::new(1, 1000, "");
+/// `experiment --landings`: 5 times the paper's 20. Every landing's records stay in memory until
+/// the figures are drawn, about 440 bytes a tick: 0.4 MB for a 46 s landing, 2.6 MB for one that
+/// gives up at 300 s (6000 ticks at 20 Hz), so 1000 flights stay under 2.6 GB.
+pub const LANDINGS: Bounds<u32> = Bounds::new(1, 100, "");
 /// `experiment --jobs`: threads; more than this only adds contention.
 pub const JOBS: Bounds<usize> = Bounds::new(1, 256, "");
 /// `calibrate --square`, m: a 1 mm to 1 m chessboard square.
@@ -344,7 +345,7 @@ pub struct ExperimentArgs {
     /// `all` (the paper's five systems) or one system.
     #[arg(long, value_name = "all|MARKER", default_value = "all", value_parser = parse_selection)]
     pub marker: MarkerSelection,
-    /// Landings per system, 1 to 1000; the pad turns 18 deg clockwise after each.
+    /// Landings per system, 1 to 100; the pad turns 18 deg clockwise after each.
     #[arg(long, default_value_t = 20, value_parser = |s: &str| LANDINGS.parse(s))]
     pub landings: u32,
     /// The simulated camera link's latency profile.

@@ -238,7 +238,7 @@ fn issue_12_unwritable_outputs_are_refused_before_the_flight() {
 fn issue_12_experiment_landings_and_seeds_are_bounded() {
     refused(
         &["experiment", "--landings", "4294967295"],
-        &["--landings", "from 1 to 1000"],
+        &["--landings", "from 1 to 100"],
     );
     refused(
         &[
