@@ -146,7 +146,8 @@ pub fn load(path: &Path) -> Result<CameraModel, CalibrationError> {
 ///
 /// # Errors
 /// Malformed YAML, unknown or missing keys, a matrix of the wrong shape, a distortion model other
-/// than `plumb_bob`, an image side of zero or above [`super::MAX_IMAGE_SIDE_PX`], a non-positive or non-finite focal length, skew, or any
+/// than `plumb_bob`, an image side of zero or above [`super::MAX_IMAGE_SIDE_PX`], a
+/// non-positive or non-finite focal length, skew, or any
 /// non-finite value.
 pub fn parse(text: &str, origin: &str) -> Result<CameraModel, CalibrationError> {
     // Editors on Windows save a byte-order mark, which YAML would read as part of the first key.

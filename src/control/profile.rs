@@ -176,8 +176,9 @@ pub const MAX_GIMBAL_RATE_DPS: f64 = 100.0;
 /// The gimbal's mechanical tilt range, degrees: the DJI Spark's 0 (forward) to -85 (down)
 /// (method.md §2, the search row).
 pub const GIMBAL_RANGE_DEG: Bounds<f64> = Bounds::new(-85.0, 0.0, "deg");
-/// Takeoff (search) height, m: the Spark's automatic takeoff is 1.2 m (dji-app-link.md, the `precision_hover` event);
-/// above 10 m the 0.36 m pad spans under 20 px in its 960 px view, too small to search for.
+/// Takeoff (search) height, m: the Spark's automatic takeoff is 1.2 m (dji-app-link.md, the
+/// `precision_hover` event); above 10 m the 0.36 m pad spans under 20 px in its 960 px view,
+/// too small to search for.
 pub const TAKEOFF_HEIGHT_M: Bounds<f64> = Bounds::above(0.0, 10.0, "m");
 /// Landing-commit height, m: four times the highest per-marker default (0.5 m); from higher the
 /// vehicle's own blind landing is no longer a precision landing.
