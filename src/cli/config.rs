@@ -133,4 +133,29 @@ mod tests {
         let err = settings(Some(&path), Kind::AprilTag48h12, None).expect_err("typo");
         assert!(format!("{err:#}").contains("frame_timeout"), "{err:#}");
     }
+
+    #[test]
+    fn the_apriltag_tables_are_read_and_checked() {
+        let dir = crate::test_support::TempDir::new("apriltag-config");
+        let path = dir.file("s.toml");
+        std::fs::write(
+            &path,
+            "[apriltag]\nnthreads = 2\n[apriltag.roi]\nenabled = false\nmargin_px = 8\n",
+        )
+        .expect("write");
+        let s = settings(Some(&path), Kind::AprilTag48h12, None).expect("valid");
+        assert_eq!(s.apriltag.nthreads, 2);
+        assert!(!s.apriltag.roi.enabled);
+        assert_eq!(s.apriltag.roi.margin_px, 8);
+        assert_eq!(
+            s.apriltag.roi.margin_frac,
+            AprilTagConfig::default().roi.margin_frac
+        );
+        std::fs::write(&path, "[apriltag.roi]\nmargin = 8\n").expect("write");
+        let err = settings(Some(&path), Kind::AprilTag48h12, None).expect_err("typo");
+        assert!(format!("{err:#}").contains("margin"), "{err:#}");
+        std::fs::write(&path, "[apriltag.roi]\nmax_decimate = 0\n").expect("write");
+        let err = settings(Some(&path), Kind::AprilTag48h12, None).expect_err("range");
+        assert!(format!("{err:#}").contains("max_decimate"), "{err:#}");
+    }
 }
