@@ -132,7 +132,11 @@ impl Pipeline {
         camera: CameraModel,
         camera_origin: String,
     ) -> anyhow::Result<Pipeline> {
-        let detector = fiducial::build(args.marker, &camera, markers)
+        // Every image is searched whole: what `detect` reports of an image must not depend on
+        // the image before it (the flight's region of interest would drop a small inner tag).
+        let mut apriltag = fiducial::apriltag::AprilTagConfig::default();
+        apriltag.roi.enabled = false;
+        let detector = fiducial::build_with(args.marker, &camera, markers, &apriltag)
             .with_context(|| format!("building the {} detector", args.marker))?;
         Ok(Pipeline {
             stage: PadPoseStage::new(PoseConfig::default(), markers, &camera),
