@@ -131,7 +131,7 @@ fn write_frames(dir: &Path, frames: &[Frame], camera: &CameraModel, pad: &Pad) {
     std::fs::write(dir.join("scene.txt"), scene).expect("scene.txt written");
 }
 
-/// Mean time per frame over the 24 frames, one detector per frame.
+/// Mean time per frame over the 24 frames.
 fn frames24(c: &mut Criterion, camera: &CameraModel, size: &str) {
     let kind = Kind::WhycodeOrig;
     let pad = Pad::new(kind, &PadConfig::default()).expect("valid pad");
@@ -140,42 +140,48 @@ fn frames24(c: &mut Criterion, camera: &CameraModel, size: &str) {
         write_frames(Path::new(&dir), &frames, camera, &pad);
     }
     let mut out = Vec::with_capacity(8);
-    let mut dets: Vec<WhycodeDetector> = frames
-        .iter()
-        .enumerate()
-        .map(|(i, f)| {
-            let mut det = WhycodeDetector::new(kind, camera, pad.markers()).expect("builds");
-            out.clear();
-            det.detect(f, &mut out).expect("right size");
-            assert_eq!(out.len(), 1, "landing frame {i} must be detected");
-            det
-        })
-        .collect();
-    let per_frame = |total: Duration| total / frames.len() as u32;
+    let mut det = WhycodeDetector::new(kind, camera, pad.markers()).expect("builds");
+    for (i, f) in frames.iter().enumerate() {
+        det.reset();
+        out.clear();
+        det.detect(f, &mut out).expect("right size");
+        assert_eq!(out.len(), 1, "landing frame {i} must be detected");
+        out.clear();
+        det.detect(f, &mut out).expect("right size");
+        assert_eq!(out.len(), 1, "landing frame {i} must be tracked");
+    }
     let id = format!("detect/{kind}/{size}/frames24");
+    // Frame by frame, as a driver of the original measures it: each frame's searches back to back.
     c.bench_function(&format!("{id}/full"), |b| {
         b.iter_custom(|iters| {
-            let started = Instant::now();
-            for _ in 0..iters {
-                for (det, f) in dets.iter_mut().zip(&frames) {
+            let mut total = Duration::ZERO;
+            for f in &frames {
+                let started = Instant::now();
+                for _ in 0..iters {
                     det.reset();
                     out.clear();
                     det.detect(f, &mut out).expect("right size");
                 }
+                total += started.elapsed();
             }
-            per_frame(started.elapsed())
+            total / frames.len() as u32
         })
     });
     c.bench_function(&format!("{id}/track"), |b| {
         b.iter_custom(|iters| {
-            let started = Instant::now();
-            for _ in 0..iters {
-                for (det, f) in dets.iter_mut().zip(&frames) {
+            let mut total = Duration::ZERO;
+            for f in &frames {
+                det.reset();
+                out.clear();
+                det.detect(f, &mut out).expect("right size");
+                let started = Instant::now();
+                for _ in 0..iters {
                     out.clear();
                     det.detect(f, &mut out).expect("right size");
                 }
+                total += started.elapsed();
             }
-            per_frame(started.elapsed())
+            total / frames.len() as u32
         })
     });
 }
