@@ -49,7 +49,7 @@ pub fn run(args: &BenchArgs, interrupt: Option<&AtomicUsize>) -> anyhow::Result<
         let (mut latencies, mut detect) = (Vec::new(), Vec::new());
         for i in 0..args.landings {
             let fly = FlyArgs::simulated(kind, args.seed + u64::from(i), args.latency);
-            let (report, records) = fly_recorded(&fly, false, interrupt)
+            let (report, records) = fly_recorded(&fly, None, interrupt)
                 .with_context(|| format!("{kind} landing {}", i + 1))?;
             if let StopReason::Interrupted(signal) = report.stop {
                 return Err(super::Interrupted(signal).into());

@@ -480,7 +480,11 @@ mod tests {
             wrong_candidate_rate: summary.wrong_candidate_rate,
             discontinuity_rate: summary.discontinuity_rate,
             detect_ms_median: summary.detect_ms_median,
+            detect_ms_p95: summary.detect_ms_p95,
             latency_s_median: summary.latency_s_median,
+            frame_to_command_ms_p50: None,
+            frame_to_command_ms_p99: None,
+            frame_to_command_ms: Vec::new(),
             sim_speed: None,
         }
     }
