@@ -23,7 +23,9 @@ pub enum WebpError {
         len: usize,
     },
     /// The header claims a side above [`MAX_IMAGE_SIDE_PX`]: refused before any allocation.
-    #[error("a {width}x{height} WebP image is larger than the {MAX_IMAGE_SIDE_PX} px cap on a side")]
+    #[error(
+        "a {width}x{height} WebP image is larger than the {MAX_IMAGE_SIDE_PX} px cap on a side"
+    )]
     TooLarge {
         /// Width the header gives, pixels.
         width: u32,
@@ -233,7 +235,13 @@ mod tests {
     fn a_frame_claiming_more_than_the_cap_is_refused() {
         let e = decode_grey(&vp8l(16384, 16384, &[0; 16])).expect_err("above the cap");
         assert!(
-            matches!(e, WebpError::TooLarge { width: 16384, height: 16384 }),
+            matches!(
+                e,
+                WebpError::TooLarge {
+                    width: 16384,
+                    height: 16384
+                }
+            ),
             "refused by the size cap, not while decoding pixels: {e}"
         );
     }

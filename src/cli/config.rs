@@ -123,7 +123,10 @@ pub fn parse(text: &str, marker: Kind) -> Result<Settings, String> {
     parsed.timing.validate()?;
     parsed.mavlink.validate()?;
     parsed.dji_link.validate()?;
-    parsed.apriltag.validate().map_err(|e| format!("apriltag.{e}"))?;
+    parsed
+        .apriltag
+        .validate()
+        .map_err(|e| format!("apriltag.{e}"))?;
     Ok(Settings {
         control,
         timing: parsed.timing,
