@@ -73,7 +73,7 @@ mod with_opencv {
         calib::parse(&yaml, "the calibration just made").context("internal error")?;
         match &args.out {
             Some(path) => {
-                std::fs::write(path, &yaml)
+                crate::atomic_file::write(path, yaml.as_bytes())
                     .with_context(|| format!("writing {}", path.display()))?;
                 eprintln!("wrote {}", path.display());
             }
