@@ -4,7 +4,8 @@
 //! library's `apriltag_demo` knows (48h12, 36h11), as PGM: `DIR/<kind>-NN.pgm`.
 //! `apriltag_frames time KIND ITERS FILE...` detects in each file ITERS times, one thread, the
 //! whole frame (no region of interest), and prints one line per detection: `file ms tags`.
-//! It times what the runner times: one `Detector::detect` call.
+//! It times what the runner times: one `Detector::detect` call, at the library's contrast floor
+//! (`min_white_black_diff` 5, which `apriltag_demo` cannot change).
 
 #[path = "../benches/scene/mod.rs"]
 mod scene;
@@ -75,6 +76,8 @@ fn time(kind: Kind, iters: usize, files: &[String]) -> anyhow::Result<()> {
             enabled: false,
             ..RoiConfig::default()
         },
+        // `apriltag_demo` has no flag for it: compare at the library's own default.
+        min_white_black_diff: 5,
         ..AprilTagConfig::default()
     };
     let mut det =

@@ -46,6 +46,11 @@ const DECODE_ENTRY_BYTES: u64 = 16;
 /// Most worker threads we accept.
 pub const MAX_THREADS: u32 = 64;
 
+/// The default of [`AprilTagConfig::min_white_black_diff`]. Every tag in the `paper` profile's
+/// frames, on the darkest and the brightest floor, still spans 130 levels; the floor's texture
+/// spans up to about 40 on the brightest (docs/benchmarks.md, "The contrast floor").
+pub const DEFAULT_MIN_WHITE_BLACK_DIFF: u32 = 40;
+
 /// Detector settings (fiducials.md §9), the `[apriltag]` table of the settings file. The
 /// defaults are the study's: full-resolution quads, no blur, edge refinement on, 1 corrected bit,
 /// one thread; and this project's region-of-interest tracking.
@@ -64,6 +69,10 @@ pub struct AprilTagConfig {
     pub decode_sharpening: f64,
     /// Bit errors corrected when decoding, 0..=3 (default 1; 2 bits for 48h12 needs > 2 GiB).
     pub bits_corrected: u32,
+    /// Grey levels by which a threshold tile's neighbourhood must span black to white before its
+    /// pixels take part, 0..=255 (default 40, the library's and the study's 5). A printed tag
+    /// spans far more; a floor's texture spans less and costs the library most of its time.
+    pub min_white_black_diff: u32,
     /// Searching a window around the tracked pad (`[apriltag.roi]`).
     pub roi: RoiConfig,
 }
@@ -77,6 +86,7 @@ impl Default for AprilTagConfig {
             refine_edges: true,
             decode_sharpening: 0.25,
             bits_corrected: 1,
+            min_white_black_diff: DEFAULT_MIN_WHITE_BLACK_DIFF,
             roi: RoiConfig::default(),
         }
     }
@@ -295,6 +305,7 @@ impl AprilTagDetector {
             d.quad_sigma = config.quad_sigma;
             d.refine_edges = config.refine_edges;
             d.decode_sharpening = config.decode_sharpening;
+            d.qtp.min_white_black_diff = config.min_white_black_diff as i32;
             d.debug = false;
             sys::apriltag_detector_add_family_bits(
                 detector.td.as_ptr(),
@@ -355,6 +366,12 @@ fn validate_config(c: &AprilTagConfig) -> Result<(), String> {
         return Err(format!(
             "bits_corrected = {}, the library corrects at most 3",
             c.bits_corrected
+        ));
+    }
+    if c.min_white_black_diff > 255 {
+        return Err(format!(
+            "min_white_black_diff = {}, expected 0..=255 grey levels",
+            c.min_white_black_diff
         ));
     }
     Ok(())
@@ -1132,6 +1149,34 @@ mod tests {
     }
 
     #[test]
+    fn the_contrast_floor_skips_a_faint_tag_and_keeps_a_printed_one() {
+        let kind = Kind::AprilTag41h12;
+        let fam = family(kind);
+        let mut img = grey();
+        paint_tag(&mut img, &fam, 9, (100, 90), 11, false);
+        let printed = frame(img.clone());
+        // The same tag squeezed to 30 grey levels, below the default floor of 40.
+        for p in img.pixels_mut() {
+            p.0[0] = (GREY as u32 - 15 + p.0[0] as u32 * 30 / 255) as u8;
+        }
+        let faint = frame(img);
+        let found = |min_white_black_diff: u32, f: &Frame| {
+            let config = AprilTagConfig {
+                min_white_black_diff,
+                ..AprilTagConfig::default()
+            };
+            let mut det = AprilTagDetector::with_config(kind, &camera(), &[spec(9, 0.1)], config)
+                .expect("detector");
+            let mut out = Vec::new();
+            det.detect(f, &mut out).expect("detect");
+            out.len()
+        };
+        assert_eq!(found(DEFAULT_MIN_WHITE_BLACK_DIFF, &printed), 1);
+        assert_eq!(found(DEFAULT_MIN_WHITE_BLACK_DIFF, &faint), 0);
+        assert_eq!(found(5, &faint), 1, "the library's default takes it");
+    }
+
+    #[test]
     fn bad_configuration_is_refused() {
         let cam = camera();
         let pad = [spec(0, 0.1)];
@@ -1146,6 +1191,10 @@ mod tests {
         }));
         assert!(bad(AprilTagConfig {
             bits_corrected: 4,
+            ..d
+        }));
+        assert!(bad(AprilTagConfig {
+            min_white_black_diff: 256,
             ..d
         }));
         // §8.1: 2 bits for 48h12 needs > 2 GiB.
