@@ -65,6 +65,10 @@ pub struct RoiConfig {
     /// frames. The first untracked frame is one of them, and after a loss its tile is the one
     /// nearest where the pad was last seen.
     pub search_full_res_every: u32,
+    /// After a loss, this many tiles (default 9) are the ones nearest where the pad was last
+    /// seen, nearest first, before the cycle goes on: the drone holds still when it loses the
+    /// pad, so the pad is most likely still near there, and 9 tiles are the 3 x 3 around it.
+    pub sweep_lost_tiles: u32,
     /// Side of the sweep's square tiles, pixels (default 256): the full-resolution search of
     /// one tile of the textured floor stays within the loop's 5 ms budget.
     pub sweep_tile_px: u32,
@@ -88,6 +92,7 @@ impl Default for RoiConfig {
             max_window_frames: 60,
             search_decimate: 4,
             search_full_res_every: 2,
+            sweep_lost_tiles: 9,
             sweep_tile_px: 256,
             sweep_overlap_px: 112,
         }
@@ -130,6 +135,9 @@ impl RoiConfig {
         }
         if self.search_full_res_every == 0 {
             return Err("roi.search_full_res_every = 0, expected at least 1".into());
+        }
+        if self.sweep_lost_tiles == 0 {
+            return Err("roi.sweep_lost_tiles = 0, expected at least 1".into());
         }
         if self.sweep_tile_px < 64 || self.sweep_overlap_px >= self.sweep_tile_px / 2 {
             return Err(format!(
@@ -287,8 +295,10 @@ pub struct Track {
     untracked_frames: u32,
     /// The sweep's next tile.
     sweep_next: u32,
-    /// Where the pad was when the track was lost, pixels: the next tile is the one nearest it.
+    /// Where the pad was when the track was lost, pixels: the next tiles are the ones nearest it.
     lost_at: Option<Point2<f64>>,
+    /// Tiles searched since the loss.
+    lost_tiles: u32,
 }
 
 impl Track {
@@ -315,8 +325,10 @@ impl Track {
             }
             let sweep = sweep(cfg, w, h, decimate);
             let index = match self.lost_at {
-                Some(p) => sweep.nearest(p.x, p.y),
-                None => self.sweep_next % sweep.count(),
+                Some(p) if self.lost_tiles < cfg.sweep_lost_tiles => {
+                    sweep.nearest(p.x, p.y, self.lost_tiles)
+                }
+                _ => self.sweep_next % sweep.count(),
             };
             return Plan::Tile {
                 tile: sweep.tile(index),
@@ -342,23 +354,25 @@ impl Track {
     pub fn update(&mut self, found: &Found, search: &Search) {
         if let Search::Tile { index, .. } = search {
             self.sweep_next = index + 1;
-            self.lost_at = None;
+            self.lost_tiles += 1;
         }
         let full = !matches!(search, Search::Window { .. });
         let Some(seen) = seen_of(found) else {
             let lost = self.last.map(|s| nalgebra::center(&s.lo, &s.hi));
-            let untracked = if lost.is_some() {
-                0
+            let (untracked, lost_at, lost_tiles) = if lost.is_some() {
+                (0, lost, 0)
             } else {
-                self.untracked_frames + 1
+                (self.untracked_frames + 1, self.lost_at, self.lost_tiles)
             };
             self.clear();
             self.untracked_frames = untracked;
-            self.lost_at = lost.or(self.lost_at);
+            self.lost_at = lost_at;
+            self.lost_tiles = lost_tiles;
             return;
         };
         self.untracked_frames = 0;
         self.lost_at = None;
+        self.lost_tiles = 0;
         // A whole-frame search restarts the motion: after a fallback, the jump is what the
         // prediction missed, not a motion to go on with.
         self.motion_px = match (&self.last, full) {
@@ -574,14 +588,38 @@ mod tests {
         let Plan::Tile { tile, index } = search_nothing(&mut t, &cfg) else {
             panic!("the first frame after a loss searches a tile");
         };
-        assert_eq!(index, sweep.nearest(870.0, 620.0));
+        assert_eq!(index, sweep.nearest(870.0, 620.0, 0));
         assert!(tile.x + tile.w == 960 && tile.y + tile.h == 720, "{tile:?}");
-        // Then coarse, then the sweep goes on after that tile.
+        // Then the other tiles around it, nearest first, each after a coarse frame.
+        let mut local = vec![index];
+        for _ in 1..cfg.sweep_lost_tiles {
+            assert_eq!(search_nothing(&mut t, &cfg), Plan::Coarse { decimate: 4 });
+            let Plan::Tile { index, .. } = search_nothing(&mut t, &cfg) else {
+                panic!("a tile");
+            };
+            local.push(index);
+        }
+        let dist = |i: &u32| {
+            let t = sweep.tile(*i);
+            let (dx, dy) = (
+                t.x as f64 + t.w as f64 / 2.0 - 870.0,
+                t.y as f64 + t.h as f64 / 2.0 - 620.0,
+            );
+            dx * dx + dy * dy
+        };
+        let mut by_distance: Vec<u32> = (0..sweep.count()).collect();
+        by_distance.sort_by(|a, b| dist(a).total_cmp(&dist(b)));
+        assert_eq!(
+            local,
+            by_distance[..9],
+            "the 3 x 3 around the loss, nearest first"
+        );
+        // Then the sweep goes on after the last of them.
         assert_eq!(search_nothing(&mut t, &cfg), Plan::Coarse { decimate: 4 });
         let Plan::Tile { index: next, .. } = search_nothing(&mut t, &cfg) else {
             panic!("a tile");
         };
-        assert_eq!(next, (index + 1) % sweep.count());
+        assert_eq!(next, (local[8] + 1) % sweep.count());
     }
 
     #[test]

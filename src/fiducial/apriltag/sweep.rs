@@ -75,17 +75,18 @@ impl Sweep {
         Window { x, y, w, h }.aligned(self.grid)
     }
 
-    /// The tile whose centre is nearest `(x, y)`, pixels: where a lost pad was last seen.
-    pub fn nearest(&self, x: f64, y: f64) -> u32 {
+    /// The `rank`-th nearest tile (0 the nearest) by centre to `(x, y)`, pixels: where a lost
+    /// pad was last seen. Ties go to the lower index; `rank` wraps round the tile count.
+    pub fn nearest(&self, x: f64, y: f64, rank: u32) -> u32 {
         let centre_dist = |i: u32| {
             let t = self.tile(i);
             let dx = f64::from(t.x) + 0.5 * f64::from(t.w) - x;
             let dy = f64::from(t.y) + 0.5 * f64::from(t.h) - y;
             dx * dx + dy * dy
         };
-        (0..self.count())
-            .min_by(|&a, &b| centre_dist(a).total_cmp(&centre_dist(b)))
-            .unwrap_or(0)
+        let mut order: Vec<u32> = (0..self.count()).collect();
+        order.sort_by(|&a, &b| centre_dist(a).total_cmp(&centre_dist(b)));
+        order[(rank % self.count()) as usize]
     }
 }
 
@@ -149,7 +150,7 @@ mod tests {
     fn the_nearest_tile_holds_the_point() {
         let s = sweep(&RoiConfig::default(), 960, 720, 1.0);
         for (x, y) in [(0.0, 0.0), (480.0, 360.0), (959.0, 719.0), (100.0, 700.0)] {
-            let t = s.tile(s.nearest(x, y));
+            let t = s.tile(s.nearest(x, y, 0));
             assert!(holds(&t, x as u32, y as u32, 1), "({x}, {y}): {t:?}");
         }
     }
