@@ -62,8 +62,8 @@ pub struct RoiConfig {
     /// While nothing is tracked, every this many frames one tile of the sweep at the
     /// configured `quad_decimate` instead of the coarse search (default 2), so that a pad too
     /// small for `search_decimate` is still found within this times the sweep's tile count
-    /// frames. The first untracked frame is one of them, and after a loss its tile is the one
-    /// nearest where the pad was last seen.
+    /// frames. The first untracked frame is one of them; after a loss the tiles start where the
+    /// pad was last seen (`sweep_lost_tiles`).
     pub search_full_res_every: u32,
     /// After a loss, this many tiles (default 9) are the ones nearest where the pad was last
     /// seen, nearest first, before the cycle goes on: the drone holds still when it loses the
