@@ -14,7 +14,7 @@
 
 use crate::camera::CameraModel;
 use crate::fiducial::{MarkerObservation, MarkerSpec};
-use crate::geometry::bundle::{BundleMember, BundlePose, BundleSolver, MAX_MEMBERS};
+use crate::geometry::bundle::{BundleMember, BundlePose, BundleSolver, NormalPrior, MAX_MEMBERS};
 
 /// The pad's layout, this frame's members and the fit's scratch.
 #[derive(Debug, Clone)]
@@ -37,11 +37,13 @@ impl PadBundle {
 
     /// The pad pose from every observation of one of its members, `None` when none was seen (or
     /// the fit refused them). Members of a shape other than the first member's are ignored: one
-    /// pad is one fiducial system.
+    /// pad is one fiducial system. `prior` is the pad normal expected before the image is seen
+    /// ([`BundleSolver::solve`]).
     pub fn fit(
         &mut self,
         observations: &[MarkerObservation],
         camera: &CameraModel,
+        prior: Option<&NormalPrior>,
     ) -> Option<BundlePose> {
         self.members.clear();
         let mut shape = None;
@@ -56,7 +58,7 @@ impl PadBundle {
                 self.members.push(obs.bundle_member(spec));
             }
         }
-        self.solver.solve(shape?, camera, &mut self.members)
+        self.solver.solve(shape?, camera, &mut self.members, prior)
     }
 
     /// This frame's members as the last [`PadBundle::fit`] used them: after a joint fit, each
@@ -142,7 +144,7 @@ mod tests {
             square_obs(&specs[1], &rot, &t, &cam),
         ];
         let mut bundle = PadBundle::new(&specs);
-        let b = bundle.fit(&obs, &cam).expect("a pose");
+        let b = bundle.fit(&obs, &cam, None).expect("a pose");
         assert_eq!(b.members, 2);
         assert!(b.joint);
         let ids: Vec<u32> = bundle.members().iter().map(|m| m.id).collect();
@@ -153,8 +155,8 @@ mod tests {
         );
         assert!(b.candidates[0].rotation.angle_to(&rot) < EXACT_TOL);
         assert!((b.candidates[0].translation_m - t).norm() < EXACT_TOL);
-        assert!(bundle.fit(&obs[..1], &cam).is_none());
-        assert!(bundle.fit(&[], &cam).is_none());
+        assert!(bundle.fit(&obs[..1], &cam, None).is_none());
+        assert!(bundle.fit(&[], &cam, None).is_none());
         assert!(bundle.members().is_empty());
     }
 
@@ -220,7 +222,7 @@ mod tests {
             det.reset();
             out.clear();
             det.detect(&f, &mut out).expect("right size");
-            if bundle.fit(&out, &camera).is_none() {
+            if bundle.fit(&out, &camera, None).is_none() {
                 continue;
             }
             let truth = v.truth.rotation * Vector3::z();
@@ -271,7 +273,7 @@ mod tests {
             det.reset();
             out.clear();
             det.detect(&f, &mut out).expect("right size");
-            let Some(b) = bundle.fit(&out, &camera) else {
+            let Some(b) = bundle.fit(&out, &camera, None) else {
                 continue;
             };
             detected += 1;

@@ -12,9 +12,13 @@ use super::bundle::PadBundle;
 use super::frames::{self, LevelPad};
 use crate::camera::CameraModel;
 use crate::fiducial::{MarkerObservation, MarkerSpec};
-use crate::geometry::bundle::BundleMember;
+use crate::geometry::bundle::{BundleMember, NormalPrior};
 use crate::geometry::PoseCandidate;
 use crate::types::{PadObservation, PadPoseCandidate, Timestamp};
+
+/// Default of [`PoseConfig::level_prior_sd_deg`]: a few degrees of attitude error, while a
+/// bundle tilted by far members' sizes is tens of degrees off (docs/benchmarks.md).
+pub const DEFAULT_LEVEL_PRIOR_SD_DEG: f64 = 3.0;
 
 /// Configuration of the pose stage.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -25,6 +29,11 @@ pub struct PoseConfig {
     pub ambiguity_ratio: f64,
     /// Use the camera attitude from telemetry when the vehicle reports it.
     pub use_camera_attitude: bool,
+    /// With the camera attitude in use, the circle bundle's pad normal is weighed towards the
+    /// level pad's with this standard deviation, degrees (attitude error and pad slope
+    /// together), and a joint fit still beyond 4 of them gives way to the largest member's own
+    /// pair; `None` fits the bundle on the image alone. See docs/frames.md.
+    pub level_prior_sd_deg: Option<f64>,
 }
 
 impl Default for PoseConfig {
@@ -33,6 +42,7 @@ impl Default for PoseConfig {
             ambiguity: AmbiguityRule::Auto,
             ambiguity_ratio: 4.0,
             use_camera_attitude: true,
+            level_prior_sd_deg: Some(DEFAULT_LEVEL_PRIOR_SD_DEG),
         }
     }
 }
@@ -61,6 +71,15 @@ fn pad_candidate(c: &PoseCandidate) -> PadPoseCandidate {
         rotation: c.rotation,
         translation_m: c.translation_m,
         reprojection_rms_px: c.reprojection_rms_px,
+    }
+}
+
+/// The level pad's normal (pad +z points down, as in [`ambiguity::choose`]'s gravity rule) in
+/// the optical frame, with `sd_deg` as its standard deviation.
+fn level_prior((level_from_cam, sd_deg): (&UnitQuaternion<f64>, f64)) -> NormalPrior {
+    NormalPrior {
+        normal: level_from_cam.inverse() * Vector3::new(0.0, 0.0, -1.0),
+        sd_rad: sd_deg.to_radians(),
     }
 }
 
@@ -94,9 +113,14 @@ impl PadPoseStage {
         observations: &[MarkerObservation],
         level_from_cam: Option<&UnitQuaternion<f64>>,
     ) -> Option<PadEstimate> {
-        let pad = self.bundle.fit(observations, &self.camera)?;
-        let candidates = pad.candidates.map(|c| pad_candidate(&c));
         let attitude = level_from_cam.filter(|_| self.config.use_camera_attitude);
+        let prior = attitude
+            .zip(self.config.level_prior_sd_deg)
+            .map(level_prior);
+        let pad = self
+            .bundle
+            .fit(observations, &self.camera, prior.as_ref())?;
+        let candidates = pad.candidates.map(|c| pad_candidate(&c));
         let (index, _) = ambiguity::choose(
             &candidates,
             attitude,

@@ -934,7 +934,7 @@ mod tests {
             .map(|o| o.bundle_member(pad.iter().find(|s| s.id == o.id).expect("member")))
             .collect();
         let b = BundleSolver::new(pad.len())
-            .solve(MarkerShape::Square, &cam, &mut members)
+            .solve(MarkerShape::Square, &cam, &mut members, None)
             .expect("a pose");
         assert_eq!(b.members, 2);
         let err = b.candidates[0].rotation.angle_to(&rot).to_degrees();

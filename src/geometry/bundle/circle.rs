@@ -10,11 +10,15 @@
 //! member (centre and axis ends, predicted through the member circle's exact image conic), not
 //! only the centres, because three centres alone have up to four exact P3P fits; and the second
 //! candidate is the refinement started from the members' other normals, so that the pose stage
-//! always gets two pad poses.
+//! always gets two pad poses. With a [`NormalPrior`], the first candidate's refinement also
+//! weighs the pad normal's distance from the prior: at 2-3 m, a pixel of size error on a 25 px
+//! ellipse moves that member's depth by 0.1-0.2 m, and three such centres tilt the best fit by
+//! tens of degrees (docs/benchmarks.md, WhyCode Multi diagnosis). The second candidate stays
+//! unweighted, so it is still the mirror pose the ambiguity rule chooses against.
 
 use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector2, Vector3, Vector6};
 
-use super::{repick, to_pad_frame, BundleMember, BundlePose};
+use super::{repick, to_pad_frame, BundleMember, BundlePose, NormalPrior};
 use crate::camera::CameraModel;
 use crate::geometry::circle_pose::predicted_points;
 use crate::geometry::PoseCandidate;
@@ -34,6 +38,16 @@ const REFINE_ITERATIONS: usize = 12;
 const REFINE_STEP: f64 = 1e-6;
 /// Initial Levenberg–Marquardt damping, relative to the normal matrix's mean diagonal.
 const INITIAL_DAMPING: f64 = 1e-3;
+/// The image points' noise a [`NormalPrior`] is weighed against, pixels: a prior row is the
+/// normal's offset from the prior in standard deviations times this (the fit's RMS on far
+/// members is about a pixel).
+pub const PRIOR_PIXEL_SD_PX: f64 = 1.0;
+/// Residual rows of a prior: the three components of the normal's offset from it.
+const PRIOR_ROWS: usize = 3;
+/// With a prior, a joint fit whose candidates are all more than this many standard deviations
+/// from it is refused for the largest member's own pair when that pair comes nearer the prior:
+/// the members' sizes then disagree with any level pad (docs/benchmarks.md).
+pub const PRIOR_REFUSAL_SDS: f64 = 4.0;
 
 /// The centre of a member's current choice, optical frame, metres.
 fn chosen_centre(m: &BundleMember) -> Vector3<f64> {
@@ -51,7 +65,7 @@ pub struct CircleSolver {
 impl CircleSolver {
     /// Buffers for up to `max_members` members.
     pub fn new(max_members: usize) -> Self {
-        let n = 8 * max_members.max(1);
+        let n = 8 * max_members.max(1) + PRIOR_ROWS;
         CircleSolver {
             residual: vec![0.0; n],
             perturbed: vec![0.0; n],
@@ -68,10 +82,14 @@ impl CircleSolver {
     /// the angle check, so that both use every member's candidate in the pad's plane: a member's
     /// wrong candidate lies in another plane, and its in-plane axis seen from the pad's plane is
     /// off by tens of degrees, which would refuse a good bundle.
+    ///
+    /// `prior` weighs the first candidate's pad normal towards it (module docs); the plane, the
+    /// checks, the second candidate and every reported RMS (image points only) do not use it.
     pub fn fit(
         &mut self,
         camera: &CameraModel,
         members: &mut [BundleMember],
+        prior: Option<&NormalPrior>,
     ) -> Option<BundlePose> {
         let plane = if members.len() >= MIN_PLANE_MEMBERS {
             plane_normal(members)
@@ -89,8 +107,8 @@ impl CircleSolver {
         }
         let n_b = other_normal(members, &normal_a);
         let (r_b, t_b) = layout_fit(members, &n_b, chosen_centre).unwrap_or((r_a, t_a));
-        let a = self.refine(camera, members, r_a, t_a);
-        let b = self.refine(camera, members, r_b, t_b);
+        let a = self.refine(camera, members, prior, r_a, t_a);
+        let b = self.refine(camera, members, None, r_b, t_b);
         let (a, b) = match (a, b) {
             (Some(a), Some(b)) => (a, b),
             (Some(a), None) => (a, a),
@@ -108,6 +126,15 @@ impl CircleSolver {
         } else {
             [c0, c1]
         };
+        if let Some(p) = prior {
+            let joint_off = off_prior(&candidates, p);
+            if joint_off > PRIOR_REFUSAL_SDS * p.sd_rad {
+                let own = self.single_member(camera, members)?;
+                if off_prior(&own.candidates, p) < joint_off {
+                    return Some(own);
+                }
+            }
+        }
         Some(BundlePose {
             candidates,
             members: members.len() as u32,
@@ -128,7 +155,7 @@ impl CircleSolver {
             .candidates
             .map(|c| to_pad_frame(&c, &member.offset_m));
         for c in &mut out {
-            let rms = self.rms(camera, members, &c.rotation, &c.translation_m)?;
+            let rms = self.cost(camera, members, None, &c.rotation, &c.translation_m)?;
             (c.reprojection_rms_px, c.score) = (rms, rms);
         }
         Some(BundlePose {
@@ -138,10 +165,12 @@ impl CircleSolver {
         })
     }
 
-    /// Fills `out` with the residuals (predicted − observed, pixels) of every member's points.
+    /// Fills `out` with the residuals (predicted − observed, pixels) of every member's points,
+    /// then with `prior`'s rows (pixel-equivalent, [`PRIOR_PIXEL_SD_PX`]) when given.
     fn residuals(
         camera: &CameraModel,
         members: &[BundleMember],
+        prior: Option<&NormalPrior>,
         r: &UnitQuaternion<f64>,
         t: &Vector3<f64>,
         out: &mut [f64],
@@ -155,36 +184,51 @@ impl CircleSolver {
                 out[8 * j + 2 * k + 1] = pred[k].y - m.image_points[k].y;
             }
         }
+        if let Some(p) = prior {
+            let off = (normal - p.normal) * (PRIOR_PIXEL_SD_PX / p.sd_rad);
+            let n = 8 * members.len();
+            out[n..n + PRIOR_ROWS].copy_from_slice(off.as_slice());
+        }
         Some(())
     }
 
-    fn rms(
+    /// Residual rows for `members` (and `prior`).
+    fn rows(members: &[BundleMember], prior: Option<&NormalPrior>) -> usize {
+        8 * members.len() + prior.map_or(0, |_| PRIOR_ROWS)
+    }
+
+    /// The refinement's objective: the root of every row's square over the image points' row
+    /// count; without a prior, the image points' RMS, pixels.
+    fn cost(
         &mut self,
         camera: &CameraModel,
         members: &[BundleMember],
+        prior: Option<&NormalPrior>,
         r: &UnitQuaternion<f64>,
         t: &Vector3<f64>,
     ) -> Option<f64> {
-        let n = 8 * members.len();
-        Self::residuals(camera, members, r, t, &mut self.residual[..n])?;
-        Some(rms_of(&self.residual[..n]))
+        let rows = Self::rows(members, prior);
+        Self::residuals(camera, members, prior, r, t, &mut self.residual[..rows])?;
+        Some(root_mean_square(&self.residual[..rows], 8 * members.len()))
     }
 
-    /// Levenberg–Marquardt on the pixel residuals; returns the pose and its RMS, pixels.
+    /// Levenberg–Marquardt on the pixel residuals (and `prior`'s rows); returns the pose and
+    /// its image points' RMS, pixels.
     fn refine(
         &mut self,
         camera: &CameraModel,
         members: &[BundleMember],
+        prior: Option<&NormalPrior>,
         r0: UnitQuaternion<f64>,
         t0: Vector3<f64>,
     ) -> Option<(UnitQuaternion<f64>, Vector3<f64>, f64)> {
-        let n = 8 * members.len();
+        let n = Self::rows(members, prior);
         let (mut r, mut t) = (r0, t0);
-        let mut cost = self.rms(camera, members, &r, &t)?;
+        let mut cost = self.cost(camera, members, prior, &r, &t)?;
         let mut lambda = None;
         let depth = t.z.abs().max(1e-3);
         for _ in 0..REFINE_ITERATIONS {
-            Self::residuals(camera, members, &r, &t, &mut self.residual[..n])?;
+            Self::residuals(camera, members, prior, &r, &t, &mut self.residual[..n])?;
             for p in 0..6 {
                 let h = if p < 3 {
                     REFINE_STEP
@@ -193,7 +237,7 @@ impl CircleSolver {
                 };
                 for sign in [1.0, -1.0] {
                     let (rp, tp) = perturb(&r, &t, p, sign * h);
-                    Self::residuals(camera, members, &rp, &tp, &mut self.perturbed[..n])?;
+                    Self::residuals(camera, members, prior, &rp, &tp, &mut self.perturbed[..n])?;
                     for i in 0..n {
                         let d = self.perturbed[i] * sign / (2.0 * h);
                         if sign > 0.0 {
@@ -226,7 +270,7 @@ impl CircleSolver {
                 let rn =
                     UnitQuaternion::from_scaled_axis(Vector3::new(step[0], step[1], step[2])) * r;
                 let tn = t + Vector3::new(step[3], step[4], step[5]);
-                match self.rms(camera, members, &rn, &tn) {
+                match self.cost(camera, members, prior, &rn, &tn) {
                     Some(c) if c < cost => {
                         (r, t, cost) = (rn, tn, c);
                         lam /= 10.0;
@@ -241,15 +285,25 @@ impl CircleSolver {
                 break;
             }
         }
-        Some((r, t, cost))
+        let rms = self.cost(camera, members, None, &r, &t)?;
+        Some((r, t, rms))
     }
 }
 
-fn rms_of(res: &[f64]) -> f64 {
-    if res.is_empty() {
+/// The smallest angle between a candidate's normal and the prior's, radians.
+fn off_prior(candidates: &[PoseCandidate; 2], prior: &NormalPrior) -> f64 {
+    candidates
+        .iter()
+        .map(|c| c.normal().angle(&prior.normal))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The root of the sum of `res`'s squares over `count` rows (0 when `count` is 0).
+fn root_mean_square(res: &[f64], count: usize) -> f64 {
+    if count == 0 {
         return 0.0;
     }
-    (res.iter().map(|x| x * x).sum::<f64>() / res.len() as f64).sqrt()
+    (res.iter().map(|x| x * x).sum::<f64>() / count as f64).sqrt()
 }
 
 fn perturb(
@@ -373,8 +427,21 @@ mod tests {
         offset: Vector2<f64>,
         d: f64,
     ) -> BundleMember {
-        let normal = r * Vector3::z();
         let centre = r * Vector3::new(offset.x, offset.y, 0.0) + t;
+        member_seen_at(camera, r, &centre, offset, d)
+    }
+
+    /// A member at `offset` whose image is that of its circle centred at `centre` (its true
+    /// centre when the image is exact; along the same ray when its size is misread).
+    fn member_seen_at(
+        camera: &CameraModel,
+        r: &UnitQuaternion<f64>,
+        centre: &Vector3<f64>,
+        offset: Vector2<f64>,
+        d: f64,
+    ) -> BundleMember {
+        let normal = r * Vector3::z();
+        let centre = *centre;
         let e = ellipse_of_circle(&normal, &centre, d).expect("visible");
         let cands = circle_poses(&e, d).expect("ellipse");
         let to_px = |p: Vector2<f64>| camera.project(&Vector3::new(p.x, p.y, 1.0)).expect("front");
@@ -430,7 +497,7 @@ mod tests {
             .map(|&o| member_at(&camera, &r, &t, o, 0.1))
             .collect();
         let mut solver = CircleSolver::new(5);
-        let pose = solver.fit(&camera, &mut members).expect("fits");
+        let pose = solver.fit(&camera, &mut members, None).expect("fits");
         assert!(pose.joint);
         assert_eq!(pose.members, 5);
         let best = &pose.candidates[0];
@@ -458,7 +525,7 @@ mod tests {
             .collect();
         assert!(plane_normal(&members).is_none());
         let pose = CircleSolver::new(3)
-            .fit(&camera, &mut members)
+            .fit(&camera, &mut members, None)
             .expect("fallback");
         assert!(!pose.joint);
     }
@@ -474,7 +541,12 @@ mod tests {
             .map(|&(x, y)| member_at(&camera, &r, &t, Vector2::new(x, y), 0.1))
             .collect();
         let pose = super::super::BundleSolver::new(4)
-            .solve(crate::geometry::MarkerShape::Circle, &camera, &mut members)
+            .solve(
+                crate::geometry::MarkerShape::Circle,
+                &camera,
+                &mut members,
+                None,
+            )
             .expect("fits");
         let truth = r * Vector3::z();
         for m in &members {
@@ -483,5 +555,139 @@ mod tests {
             assert!(m.candidates[0].score <= m.candidates[1].score);
         }
         assert!(pose.candidates[0].normal().angle(&truth) < ANGLE_TOL_RAD);
+    }
+
+    /// The level pad of the traced WhyCode Multi jump (docs/benchmarks.md): its normal in the
+    /// optical frame, seen by the 1000 x 750 Spark camera at about 2.4 m.
+    fn jump_view() -> (CameraModel, UnitQuaternion<f64>, Vector3<f64>) {
+        let camera = CameraModel::spark().scaled(1000, 750);
+        let n = Vector3::new(0.0, 0.85191, 0.52369).normalize();
+        let x = Vector3::x();
+        let r = Matrix3::from_columns(&[x, n.cross(&x), n]);
+        let r = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+        (camera, r, Vector3::new(0.05, 0.2, 2.4))
+    }
+
+    /// Three far members whose sizes are misread (their centres' depths off the pad by +7 and
+    /// -2 cm, about a third of a pixel of diameter each) and whose axis ends carry up to a pixel
+    /// of seeded noise.
+    fn misread_members(
+        camera: &CameraModel,
+        r: &UnitQuaternion<f64>,
+        t: &Vector3<f64>,
+    ) -> Vec<BundleMember> {
+        use rand::{Rng, SeedableRng};
+        const NOISE_PX: f64 = 1.0;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(2);
+        let offsets = [(0.0, 0.0), (0.11, -0.10), (-0.12, -0.11)];
+        let depth_scale = [1.03, 0.99, 1.0];
+        offsets
+            .iter()
+            .zip(depth_scale)
+            .map(|(&(x, y), k)| {
+                let offset = Vector2::new(x, y);
+                let centre = (r * Vector3::new(x, y, 0.0) + t) * k;
+                let mut m = member_seen_at(camera, r, &centre, offset, 0.1);
+                for p in &mut m.image_points[1..] {
+                    p.x += NOISE_PX * rng.random_range(-1.0..1.0);
+                    p.y += NOISE_PX * rng.random_range(-1.0..1.0);
+                }
+                m
+            })
+            .collect()
+    }
+
+    /// The joint fit's candidates' angles from `truth`, degrees, the first candidate's first.
+    fn angles_deg(pose: &BundlePose, truth: &Vector3<f64>) -> [f64; 2] {
+        pose.candidates
+            .map(|c| c.normal().angle(truth).to_degrees())
+    }
+
+    /// The prior's pull: its candidate within this of the truth (the prior is 1° off), degrees.
+    const PRIOR_FIT_TOL_DEG: f64 = 2.0;
+    /// A candidate further than this from the truth is a wrong pad, degrees (method.md §5).
+    const WRONG_DEG: f64 = 20.0;
+
+    #[test]
+    fn level_prior_keeps_misread_far_members_near_the_true_normal() {
+        let (camera, r, t) = jump_view();
+        let truth = r * Vector3::z();
+        let mut solver = CircleSolver::new(3);
+        let mut members = misread_members(&camera, &r, &t);
+        let free = solver.fit(&camera, &mut members, None).expect("fits");
+        let free_deg = angles_deg(&free, &truth);
+        eprintln!("without the prior: {free_deg:?} deg");
+        assert!(
+            free_deg.iter().all(|&a| a > WRONG_DEG),
+            "the view no longer tilts the free fit: {free_deg:?}"
+        );
+        // A level prior one degree off the truth, as a slightly wrong attitude gives.
+        let off = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 1f64.to_radians());
+        let prior = NormalPrior {
+            normal: off * truth,
+            sd_rad: 3f64.to_radians(),
+        };
+        let mut members = misread_members(&camera, &r, &t);
+        let held = solver
+            .fit(&camera, &mut members, Some(&prior))
+            .expect("fits");
+        let held_deg = angles_deg(&held, &truth);
+        eprintln!("with the prior: {held_deg:?} deg");
+        // Gravity takes the candidate nearer the level normal; it must be the pad.
+        let nearer = held
+            .candidates
+            .iter()
+            .min_by(|a, b| {
+                let d = |c: &PoseCandidate| c.normal().angle(&prior.normal);
+                d(a).total_cmp(&d(b))
+            })
+            .expect("two");
+        assert!(nearer.normal().angle(&truth).to_degrees() < PRIOR_FIT_TOL_DEG);
+        // The rows of the prior are not in the reported error: it stays the image points' RMS.
+        let rms = solver
+            .cost(
+                &camera,
+                &members,
+                None,
+                &nearer.rotation,
+                &nearer.translation_m,
+            )
+            .expect("in front");
+        assert!((rms - nearer.reprojection_rms_px).abs() < 1e-12);
+    }
+
+    #[test]
+    fn with_a_prior_a_joint_fit_far_from_level_gives_way_to_a_member() {
+        // One member's image sits 4 cm (in x and y) from its layout place: no level pad
+        // explains all three, and both joint candidates tilt beyond the refusal. With the
+        // prior, the largest member's own pair stands instead.
+        let (camera, r, t) = jump_view();
+        let truth = r * Vector3::z();
+        let prior = NormalPrior {
+            normal: truth,
+            sd_rad: 3f64.to_radians(),
+        };
+        let mut members: Vec<_> = [(0.0, 0.0), (0.11, -0.10), (-0.12, -0.11)]
+            .iter()
+            .map(|&(x, y)| member_at(&camera, &r, &t, Vector2::new(x, y), 0.1))
+            .collect();
+        members[2].offset_m = Vector2::new(-0.08, -0.07);
+        let mut solver = CircleSolver::new(3);
+        let free = solver
+            .fit(&camera, &mut members.clone(), None)
+            .expect("fits");
+        let refusal_deg = (PRIOR_REFUSAL_SDS * prior.sd_rad).to_degrees();
+        let free_deg = angles_deg(&free, &truth);
+        assert!(free.joint);
+        assert!(free_deg.iter().all(|&a| a > refusal_deg), "{free_deg:?}");
+        let held = solver
+            .fit(&camera, &mut members, Some(&prior))
+            .expect("fits");
+        let held_deg = angles_deg(&held, &truth);
+        assert!(!held.joint);
+        assert!(
+            held_deg.iter().any(|&a| a < PRIOR_FIT_TOL_DEG),
+            "{held_deg:?}"
+        );
     }
 }

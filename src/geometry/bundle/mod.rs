@@ -12,7 +12,10 @@
 //! a circle's image gives its normal only up to the two-fold ambiguity and no in-plane rotation,
 //! so the pad rotation comes from the plane through the members and their layout ([`circle`]).
 //! The re-pick writes into the caller's members (`solve` takes them `&mut`), so the corrected
-//! choices cannot be lost on a copy as in the original (W1).
+//! choices cannot be lost on a copy as in the original (W1). A [`NormalPrior`] (the level pad's
+//! normal, known when the camera attitude is) weighs the circle fit's pad pose towards it: a
+//! few far circles' sizes can tilt the plane through them by tens of degrees, while square
+//! members' corners pin their rotations, so the square fit takes no prior.
 
 pub mod circle;
 pub mod square;
@@ -41,6 +44,16 @@ pub struct BundleMember {
     pub candidates: [PoseCandidate; 2],
     /// Detection confidence, larger is better (ties in the square fit's size check).
     pub quality: f64,
+}
+
+/// What the pad normal is believed to be before the image is seen: under the level-pad
+/// assumption with the camera attitude known (method.md §1, §6.1), the level pad's normal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalPrior {
+    /// The pad normal (pad +z, pointing away from the camera), optical frame, unit length.
+    pub normal: Vector3<f64>,
+    /// Its standard deviation (attitude error and pad slope together), radians; must be > 0.
+    pub sd_rad: f64,
 }
 
 /// The pad's pose from its members.
@@ -76,18 +89,20 @@ impl BundleSolver {
     /// Fits the pad to `members` of one `shape` (beyond the solver's size, members are ignored)
     /// and, after a joint fit, re-picks each member's candidates in place so that the one whose
     /// normal is closer to the pad's comes first, scored by that angle. `None` when nothing can be
-    /// fitted (no members, or the circle fit's checks fail).
+    /// fitted (no members, or the circle fit's checks fail). `prior` weighs the circle fit's
+    /// first candidate towards it ([`circle::CircleSolver::fit`]); the square fit ignores it.
     pub fn solve(
         &mut self,
         shape: MarkerShape,
         camera: &CameraModel,
         members: &mut [BundleMember],
+        prior: Option<&NormalPrior>,
     ) -> Option<BundlePose> {
         let n = members.len().min(self.max_members);
         let members = &mut members[..n];
         let pose = match shape {
             MarkerShape::Square => square::fit(camera, members),
-            MarkerShape::Circle => self.circle.fit(camera, members),
+            MarkerShape::Circle => self.circle.fit(camera, members, prior),
         }?;
         if pose.joint {
             repick(members, &pose.candidates[0].normal());
