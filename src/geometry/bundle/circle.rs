@@ -14,7 +14,9 @@
 //! weighs the pad normal's distance from the prior: at 2-3 m, a pixel of size error on a 25 px
 //! ellipse moves that member's depth by 0.1-0.2 m, and three such centres tilt the best fit by
 //! tens of degrees (docs/benchmarks.md, WhyCode Multi diagnosis). The second candidate stays
-//! unweighted, so it is still the mirror pose the ambiguity rule chooses against.
+//! unweighted, so it is still the mirror pose the ambiguity rule chooses against. Where the
+//! image pulls harder than the prior (no level pad at the layout explains the members), a joint
+//! fit left beyond [`PRIOR_REFUSAL_SDS`] gives way to the largest member's own pair.
 
 use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector2, Vector3, Vector6};
 
@@ -85,6 +87,8 @@ impl CircleSolver {
     ///
     /// `prior` weighs the first candidate's pad normal towards it (module docs); the plane, the
     /// checks, the second candidate and every reported RMS (image points only) do not use it.
+    /// With a prior, a joint fit whose candidates both stay beyond [`PRIOR_REFUSAL_SDS`] of it
+    /// gives way to the one-member fallback when that comes nearer it.
     pub fn fit(
         &mut self,
         camera: &CameraModel,
