@@ -117,7 +117,7 @@ fn tile_case(c: &mut Criterion, kind: Kind, camera: &CameraModel, pad: &Pad, fra
     let cfg = RoiConfig::default();
     let (w, h) = (camera.width, camera.height);
     let s = sweep(&cfg, w, h, 1.0);
-    let tile = s.tile(s.nearest(0.5 * f64::from(w), 0.5 * f64::from(h)));
+    let tile = s.tile(s.nearest(0.5 * f64::from(w), 0.5 * f64::from(h), 0));
     // Tracking off, the library sees exactly the tile: the frame cropped to it.
     let cropped = Frame {
         image: image::imageops::crop_imm(&frame.image, tile.x, tile.y, tile.w, tile.h).to_image(),

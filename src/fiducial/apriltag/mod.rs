@@ -27,6 +27,7 @@ use roi::{Found, Plan, RoiConfig, Search, Track, Window};
 use super::families::{tag_custom24h10, OwnedCFamily};
 use super::tag_family::BuiltinFamily;
 use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec};
+use crate::bounds::Bounds;
 use crate::camera::CameraModel;
 use crate::geometry::ippe::ippe_square;
 use crate::geometry::MarkerShape;
@@ -50,6 +51,9 @@ pub const MAX_THREADS: u32 = 64;
 /// frames, on the darkest and the brightest floor, still spans 130 levels; the floor's texture
 /// spans up to about 40 on the brightest (docs/benchmarks.md, "The contrast floor").
 pub const DEFAULT_MIN_WHITE_BLACK_DIFF: u32 = 40;
+
+/// The range of [`AprilTagConfig::min_white_black_diff`]: an 8-bit image's grey levels.
+pub const MIN_WHITE_BLACK_DIFF: Bounds<u32> = Bounds::new(0, 255, "grey levels");
 
 /// Detector settings (fiducials.md §9), the `[apriltag]` table of the settings file. The
 /// defaults are the study's: full-resolution quads, no blur, edge refinement on, 1 corrected bit,
@@ -368,12 +372,7 @@ fn validate_config(c: &AprilTagConfig) -> Result<(), String> {
             c.bits_corrected
         ));
     }
-    if c.min_white_black_diff > 255 {
-        return Err(format!(
-            "min_white_black_diff = {}, expected 0..=255 grey levels",
-            c.min_white_black_diff
-        ));
-    }
+    MIN_WHITE_BLACK_DIFF.check("min_white_black_diff", c.min_white_black_diff)?;
     Ok(())
 }
 
