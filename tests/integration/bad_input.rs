@@ -303,6 +303,10 @@ fn issue_12_config_errors_name_the_flag_the_file_and_the_field() {
             "[control]\ntakeoff_height_m = 10000\n",
             "control.takeoff_height_m = 10000",
         ),
+        (
+            "[apriltag]\nmin_white_black_diff = 300\n",
+            "apriltag.min_white_black_diff = 300",
+        ),
     ] {
         std::fs::write(&wide, text).expect("write");
         refused(
