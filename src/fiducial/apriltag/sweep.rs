@@ -84,9 +84,20 @@ impl Sweep {
             let dy = f64::from(t.y) + 0.5 * f64::from(t.h) - y;
             dx * dx + dy * dy
         };
-        let mut order: Vec<u32> = (0..self.count()).collect();
-        order.sort_by(|&a, &b| centre_dist(a).total_cmp(&centre_dist(b)));
-        order[(rank % self.count()) as usize]
+        // A tile's rank is how many come before it; counted, not sorted, so that the per-frame
+        // plan allocates nothing (a cycle has a few dozen tiles).
+        let n = self.count();
+        let rank = rank % n;
+        let before = |i: u32| {
+            let d = centre_dist(i);
+            (0..n)
+                .filter(|&j| {
+                    let dj = centre_dist(j);
+                    dj < d || (dj == d && j < i)
+                })
+                .count() as u32
+        };
+        (0..n).find(|&i| before(i) == rank).unwrap_or(0)
     }
 }
 
