@@ -741,6 +741,10 @@ mod tests {
                 ..d
             },
             RoiConfig {
+                sweep_lost_tiles: 0,
+                ..d
+            },
+            RoiConfig {
                 sweep_tile_px: 32,
                 ..d
             },
