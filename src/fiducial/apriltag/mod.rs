@@ -48,8 +48,9 @@ const DECODE_ENTRY_BYTES: u64 = 16;
 pub const MAX_THREADS: u32 = 64;
 
 /// The default of [`AprilTagConfig::min_white_black_diff`]. Every tag in the `paper` profile's
-/// frames, on the darkest and the brightest floor, still spans 130 levels; the floor's texture
-/// spans up to about 40 on the brightest (docs/benchmarks.md, "The contrast floor").
+/// frames, on the darkest and the brightest floor, was still found at 130; at 25 the floor's
+/// texture still cost the library most of a search, at 40 it did not (docs/benchmarks.md,
+/// "The contrast floor").
 pub const DEFAULT_MIN_WHITE_BLACK_DIFF: u32 = 40;
 
 /// The range of [`AprilTagConfig::min_white_black_diff`]: an 8-bit image's grey levels.
