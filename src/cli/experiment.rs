@@ -344,6 +344,11 @@ fn write_system(dir: &Path, group: &[Landing]) -> anyhow::Result<()> {
         }
         csv.finish()?;
     }
+    // Each landing's report (touchdown, the commit's truth, phases), for diagnosing one.
+    let reports: Vec<&FlyReport> = group.iter().map(|l| &l.report).collect();
+    let path = dir.join("landings.json");
+    crate::atomic_file::write(&path, serde_json::to_string_pretty(&reports)?.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
     let mut by_error: Vec<&Landing> = group
         .iter()
         .filter(|l| l.report.touchdown_error_m.is_some())

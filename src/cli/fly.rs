@@ -47,6 +47,11 @@ pub struct FlyReport {
     pub on_pad: bool,
     /// Horizontal distance from the camera to the pad centre at touchdown, metres.
     pub touchdown_error_m: Option<f64>,
+    /// Horizontal distance from the camera to the pad centre when the backend's landing began,
+    /// metres (simulator truth; `None` elsewhere or without a landing).
+    pub commit_error_m: Option<f64>,
+    /// Horizontal speed when the landing began, m/s (simulator truth).
+    pub commit_speed_mps: Option<f64>,
     /// Simulated seconds from the start to touchdown.
     pub time_to_land_s: Option<f64>,
     /// Seconds on the run clock (simulated in the simulator) from the start to the end.
@@ -259,6 +264,7 @@ pub fn fly_recorded(
     let outcome = runner::run(parts, &markers, &run_config, hooks)?;
     let wall_s = wall.elapsed().as_secs_f64();
     let touchdown = rig.truth.as_ref().and_then(|t| t.touchdown());
+    let commit = rig.truth.as_ref().and_then(|t| t.commit());
     let summary = RunSummary::from_records(&outcome.records);
     let end_s = outcome.end_time.as_secs_f64();
     let simulated = args.backend == Kind::Sim || args.phone_double;
@@ -272,6 +278,8 @@ pub fn fly_recorded(
         landed: touchdown.is_some(),
         on_pad: touchdown.is_some_and(|t| t.on_pad),
         touchdown_error_m: touchdown.map(|t| t.error_m),
+        commit_error_m: commit.map(|c| c.error_m),
+        commit_speed_mps: commit.map(|c| c.speed_mps),
         time_to_land_s: touchdown.map(|t| t.time_s),
         flight_s: end_s,
         stop: outcome.stop,
@@ -468,6 +476,8 @@ mod tests {
             landed: false,
             on_pad: false,
             touchdown_error_m: None,
+            commit_error_m: None,
+            commit_speed_mps: None,
             time_to_land_s: None,
             flight_s: 300.0,
             stop: StopReason::StreamEnded,

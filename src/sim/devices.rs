@@ -41,6 +41,21 @@ pub trait TruthSource {
     fn frame_truth(&self, seq: u64) -> Option<FrameTruth>;
     /// The touchdown, once it happened.
     fn touchdown(&self) -> Option<Touchdown>;
+    /// Where the drone was when the backend's automatic landing began; `None` where the truth
+    /// does not know it (off the built-in simulator).
+    fn commit(&self) -> Option<CommitTruth> {
+        None
+    }
+}
+
+/// The truth when the automatic landing began: it splits a touchdown error into what the
+/// tracking left and what the blind landing added.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommitTruth {
+    /// Horizontal distance from the camera to the pad centre, metres (as the touchdown's).
+    pub error_m: f64,
+    /// Horizontal speed over the ground, m/s.
+    pub speed_mps: f64,
 }
 
 /// What really was, when a frame was captured.
@@ -99,6 +114,7 @@ struct SimState {
     pool: Vec<image::GrayImage>,
     truths: VecDeque<(u64, FrameTruth)>,
     touchdown: Option<Touchdown>,
+    commit: Option<CommitTruth>,
     velocity_noise: Normal<f64>,
     rng_world: StdRng,
     rng_render: StdRng,
@@ -196,6 +212,7 @@ impl Sim {
                 pool: Vec::new(),
                 truths: VecDeque::new(),
                 touchdown: None,
+                commit: None,
                 velocity_noise,
                 rng_world: StdRng::seed_from_u64(seed.wrapping_mul(4) + 1),
                 rng_render: StdRng::seed_from_u64(seed.wrapping_mul(4) + 2),
@@ -271,6 +288,7 @@ impl Sim {
         s.actuator.set(Command::NEUTRAL);
         s.world.set_command(Command::NEUTRAL);
         if s.world.start_landing() {
+            s.commit = Some(s.judge_commit());
             Ok(())
         } else {
             Err(s.world.drone.status)
@@ -297,6 +315,10 @@ impl TruthSource for Sim {
 
     fn touchdown(&self) -> Option<Touchdown> {
         self.state.borrow().touchdown
+    }
+
+    fn commit(&self) -> Option<CommitTruth> {
+        self.state.borrow().commit
     }
 }
 
@@ -369,6 +391,16 @@ impl SimState {
             time_s: self.time_s,
             error_m: ((cam.x - c[0]).powi(2) + (cam.y - c[1]).powi(2)).sqrt(),
             on_pad,
+        }
+    }
+
+    fn judge_commit(&self) -> CommitTruth {
+        let d = &self.world.drone;
+        let cam = self.world.world_from_cam().translation.vector;
+        let [pad_e, pad_n] = self.placement.centre_en_m;
+        CommitTruth {
+            error_m: (cam.x - pad_e).hypot(cam.y - pad_n),
+            speed_mps: d.velocity_mps.x.hypot(d.velocity_mps.y),
         }
     }
 
@@ -588,5 +620,30 @@ mod tests {
         assert_eq!(r.velocity_enu_mps, truth.drone.velocity_mps);
         assert_eq!(r.gimbal_tilt_rad, Some(truth.drone.gimbal_tilt_rad));
         assert_eq!(r.level_from_cam, Some(truth.level_from_cam()));
+    }
+
+    #[test]
+    fn the_commit_truth_splits_off_the_blind_landing() {
+        let sim = sim(LatencyProfile::None);
+        assert_eq!(TruthSource::commit(&sim), None, "no landing yet");
+        let (start_e, start_n) = {
+            let mut s = sim.state.borrow_mut();
+            // 0.1 m east and 0.2 m north of the pad, facing north.
+            s.world.drone.heading_rad = 0.0;
+            s.world.drone.position_m = Vector3::new(0.1, 0.2, 0.5);
+            s.advance_to(0.1);
+            let d = s.world.drone.position_m;
+            (d.x, d.y)
+        };
+        sim.start_landing().expect("airborne");
+        let c = TruthSource::commit(&sim).expect("the landing began");
+        let cam_n = start_n + sim.state.borrow().world.params.camera_offset_frd_m.x;
+        assert!((c.error_m - start_e.hypot(cam_n)).abs() < 1e-9, "{c:?}");
+        advance(&sim, 5.0);
+        let td = TruthSource::touchdown(&sim).expect("landed");
+        assert!(
+            (td.error_m - c.error_m).abs() < 0.005,
+            "calm: straight down {td:?} {c:?}"
+        );
     }
 }

@@ -249,11 +249,20 @@ impl World {
         true
     }
 
-    /// Starts the automatic landing. Returns false when not airborne.
+    /// Starts the automatic landing, which holds the horizontal position where it began.
+    /// Returns false when not airborne.
+    ///
+    /// The hold's target moves to the drone, not the velocity mode's target (which the velocity
+    /// setpoints advanced and which a gust's transient leaves up to the leash away): DJI's
+    /// `startLanding` descends holding its position on the downward vision system, and the
+    /// position it has is where the landing began. (ArduCopter's LAND keeps an active
+    /// controller's target instead; with precision landing on it flies to the reported pad.)
     pub fn start_landing(&mut self) -> bool {
         match self.drone.status {
             FlightStatus::Flying | FlightStatus::TakingOff => {
                 self.drone.status = FlightStatus::Landing;
+                let p = self.drone.position_m;
+                self.position_target_en = Some([p.x, p.y]);
                 true
             }
             _ => false,
@@ -664,5 +673,59 @@ mod tests {
         };
         assert_eq!(fly(7), fly(7));
         assert_ne!(fly(7), fly(8));
+    }
+
+    #[test]
+    fn the_landing_holds_where_it_began_not_the_velocity_modes_target() {
+        let mut w = flying();
+        w.drone.position_m.z = 0.5;
+        let mut rng = StdRng::seed_from_u64(1);
+        // A gust's transient left the velocity mode's target 0.3 m west of the drone.
+        w.position_target_en = Some([-0.3, 0.0]);
+        assert!(w.start_landing());
+        while w.drone.status != FlightStatus::Landed {
+            w.step(0.005, &mut rng);
+        }
+        let p = w.drone.position_m;
+        assert!(p.x.hypot(p.y) < 1e-6, "landed where it began: {p:?}");
+    }
+
+    /// How far a blind landing from `height_m` ends from where it began, in the Dryden gusts of
+    /// a 3 m/s wind after 30 s of hover (the loops settled): the median over `n` seeds, metres.
+    fn blind_landing_drift_m(height_m: f64, n: u64) -> f64 {
+        let mut drifts: Vec<f64> = (0..n)
+            .map(|seed| {
+                let mut w = windy(Wind::from_west(3.0));
+                w.drone.position_m.z = height_m;
+                let mut rng = StdRng::seed_from_u64(seed);
+                for _ in 0..6000 {
+                    w.step(0.005, &mut rng);
+                }
+                let start = w.drone.position_m;
+                assert!(w.start_landing());
+                while w.drone.status != FlightStatus::Landed {
+                    w.step(0.005, &mut rng);
+                }
+                (w.drone.position_m - start).xy().norm()
+            })
+            .collect();
+        drifts.sort_by(f64::total_cmp);
+        drifts[drifts.len() / 2]
+    }
+
+    #[test]
+    fn a_blind_landing_in_gusts_drifts_more_the_higher_it_begins() {
+        let from_commit_whycode = blind_landing_drift_m(0.5, 200);
+        let from_commit_nested = blind_landing_drift_m(0.2, 200);
+        // docs/simulator.md gives these medians (4.7 and 3.7 cm; 6.6 and 4.4 cm when the landing
+        // kept the velocity mode's target); the band says only "centimetres, more from higher".
+        assert!(
+            (0.03..0.09).contains(&from_commit_whycode),
+            "{from_commit_whycode}"
+        );
+        assert!(
+            from_commit_nested < from_commit_whycode,
+            "{from_commit_nested} {from_commit_whycode}"
+        );
     }
 }

@@ -74,6 +74,10 @@ fn outcomes_do_not_depend_on_jobs_and_out_writes_the_figures() {
     ] {
         assert!(dir.join(file).is_file(), "{file} not written");
     }
+    let landings = std::fs::read_to_string(dir.join("whycode/landings.json")).expect("written");
+    let landings: serde_json::Value = serde_json::from_str(&landings).expect("JSON");
+    let commit = &landings[0]["commit_error_m"];
+    assert!(commit.as_f64().is_some_and(|e| e < 0.2), "{landings}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
