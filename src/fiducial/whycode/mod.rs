@@ -32,7 +32,7 @@ use self::ellipse::{image_points, normalised_ellipse};
 use self::necklace::Necklace;
 use self::orientation::marker_rotation;
 use self::ring::{decode, GreyView, RingSamples, SampleEllipse};
-use self::segment::{threshold_after_failure, Blob, SegmentParams, Segmenter};
+use self::segment::{threshold_after_failure, Blob, Resume, SegmentParams, Segmenter};
 use self::threshold::{seeded, GreyHistogram};
 use super::{DetectError, Detector, Kind, MarkerObservation, MarkerSpec};
 use crate::camera::CameraModel;
@@ -147,6 +147,11 @@ pub struct WhycodeDetector {
     config: WhycodeConfig,
     necklace: Necklace,
     segmenter: Segmenter,
+    /// A second segmenter for the re-measure of a found disc, so that the full search's labels
+    /// survive it and the next full search can resume ([`segment::Resume`]).
+    remeasure: Segmenter,
+    /// Where this frame's next full search may go on.
+    resume: Option<Resume>,
     histogram: GreyHistogram,
     /// This frame's histogram threshold, counted at its first full search.
     frame_start_threshold: Option<u16>,
@@ -254,6 +259,8 @@ impl WhycodeDetector {
             markers: markers.to_vec(),
             necklace,
             segmenter: Segmenter::new(camera.width, camera.height),
+            remeasure: Segmenter::new(camera.width, camera.height),
+            resume: None,
             histogram: GreyHistogram::default(),
             frame_start_threshold: None,
             claimed: vec![0; len],
@@ -287,11 +294,12 @@ impl WhycodeDetector {
         self.claimed_rects.clear();
     }
 
-    /// Marks the blob's disc plus [`CLAIM_MARGIN_PX`] as claimed.
-    fn claim(&mut self, blob: &Blob) {
+    /// Marks the blob's disc plus [`CLAIM_MARGIN_PX`] as claimed; returns the rectangle that
+    /// holds the claim, or `None` when nothing was claimed.
+    fn claim(&mut self, blob: &Blob) -> Option<(usize, usize, usize, usize)> {
         if self.claimed_rects.len() == self.claimed_rects.capacity() {
             // Never grow on the hot path: the bound is the number of searches per frame.
-            return;
+            return None;
         }
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let margin = CLAIM_MARGIN_PX.ceil() as usize + 1;
@@ -315,6 +323,7 @@ impl WhycodeDetector {
             }
         }
         self.claimed_rects.push((x0, y0, x1, y1));
+        Some((x0, y0, x1, y1))
     }
 
     /// The frame's histogram threshold, counted once per frame and only for a full search.
@@ -343,9 +352,15 @@ impl WhycodeDetector {
         };
         // Nothing claimed yet this frame: the search need not read the mask.
         let claimed = (!self.claimed_rects.is_empty()).then_some(&self.claimed[..]);
-        let outcome = self
-            .segmenter
-            .search(grey, claimed, threshold, start, &self.config.segment);
+        let params = &self.config.segment;
+        let resumed = match (self.resume.take(), claimed, track) {
+            (Some(r), Some(c), false) => self.segmenter.resume(grey, c, threshold, r, params),
+            _ => None,
+        };
+        let outcome = resumed.unwrap_or_else(|| {
+            self.segmenter
+                .search(grey, claimed, threshold, start, params)
+        });
         let Some(mut blob) = outcome.blob else {
             let slot = &mut self.slots[s];
             slot.swept = threshold_after_failure(&mut slot.num_failed);
@@ -359,7 +374,7 @@ impl WhycodeDetector {
             let mid = ((blob.outer_mean + blob.inner_mean) / 2.0) as u16;
             let centre = blob.y as usize * w + blob.x as usize;
             let again =
-                self.segmenter
+                self.remeasure
                     .search(grey, claimed, mid, Some(centre), &self.config.segment);
             if let Some(b) = again.blob {
                 blob = b;
@@ -373,7 +388,10 @@ impl WhycodeDetector {
         // A later search this frame must not find this blob again; with a single marker on the
         // pad an accepted one ends the frame's searches, so its claim would never be read.
         if member.is_none() || self.markers.len() > 1 {
-            self.claim(&blob);
+            if let (Some(rect), false) = (self.claim(&blob), track) {
+                let params = &self.config.segment;
+                self.resume = self.segmenter.release(grey, &self.claimed, rect, params);
+            }
         }
         match member {
             Some(member) => {
@@ -544,6 +562,7 @@ impl Detector for WhycodeDetector {
         }
         let grey: &[u8] = frame.image.as_raw();
         self.frame_start_threshold = None;
+        self.resume = None;
         self.clear_claims();
         self.members.clear();
         // 1. Re-track every marker that was valid last frame.

@@ -10,6 +10,16 @@
 //! segment touching the pixels next to the image border is rejected (ours): a marker cut by the
 //! border can pass the 2 % circularity test with a shifted centre and then misread its ring as
 //! another id.
+//!
+//! A full search that found a marker can be resumed after the marker is claimed
+//! ([`Segmenter::release`], [`Segmenter::resume`]). Claims only turn pixels white, and a
+//! segment's fill sees only its own pixels and their neighbours, so at the same threshold a
+//! fresh search would fill every earlier segment as this one did, except those with a pixel in
+//! the claim's rectangle and white ones beside it. Where there are none (or only one that can be
+//! grown and tested again), the next search goes on from the found marker instead of flooding
+//! the floor before it once more, and finds what a fresh search finds (a unit test compares the
+//! two search by search). A frame of WhyCode Multi may need one full search per marker and per
+//! misread ring.
 
 use std::f64::consts::PI;
 
@@ -113,6 +123,18 @@ impl Stats {
             (self.miny + self.maxy) as f64 / 2.0,
         )
     }
+    /// The statistics of this segment and `more`, disjoint pixels of the same one.
+    fn merged(&self, more: &Stats) -> Stats {
+        Stats {
+            size: self.size + more.size,
+            spans: 0,
+            minx: self.minx.min(more.minx),
+            miny: self.miny.min(more.miny),
+            maxx: self.maxx.max(more.maxx),
+            maxy: self.maxy.max(more.maxy),
+            sum_grey: self.sum_grey + more.sum_grey,
+        }
+    }
     fn roundness(&self, area_ratio: f64) -> f64 {
         let bw = (self.maxx - self.minx + 1) as f64;
         let bh = (self.maxy - self.miny + 1) as f64;
@@ -169,6 +191,46 @@ fn next_dark(grey: &[u8], from: usize, to: usize, threshold: u16) -> Option<usiz
         .map(|k| from + skipped + k)
 }
 
+/// The marker a full search found, as [`Segmenter::release`] needs it.
+#[derive(Debug, Clone, Copy)]
+struct Found {
+    /// The search's generation and threshold.
+    base: u32,
+    threshold: u16,
+    /// The outer segment's seed: every pixel of the marker lies at or after it in raster order.
+    seed: usize,
+    /// The labels of its outer and inner segments.
+    ids: [u32; 2],
+    /// Every pixel its two fills labelled: their bounding boxes grown by one (min x, min y,
+    /// max x, max y).
+    touched: (usize, usize, usize, usize),
+}
+
+/// A candidate that failed the inner tests ([`inner_tests_pass`]): enough to test it again
+/// once a claim next to its inner segment has grown that segment.
+#[derive(Debug, Clone, Copy)]
+struct Rejected {
+    base: u32,
+    outer: Stats,
+    inner: Stats,
+    inner_id: u32,
+}
+
+/// Where a full search goes on after its marker was claimed ([`Segmenter::resume`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Resume {
+    base: u32,
+    threshold: u16,
+    from: usize,
+}
+
+impl Resume {
+    /// The threshold the resumed search must use.
+    pub fn threshold(&self) -> u16 {
+        self.threshold
+    }
+}
+
 /// The scratch of one segmentation: label buffer, fill stack and spans, sized once for the image.
 #[derive(Debug, Clone)]
 pub struct Segmenter {
@@ -184,6 +246,10 @@ pub struct Segmenter {
     base: u32,
     /// The next free label of the current search.
     next_label: u32,
+    /// The marker the last search found, if it was a full search.
+    found: Option<Found>,
+    /// The last candidate this generation rejected at the inner tests.
+    rejected: Option<Rejected>,
 }
 
 /// One search's fixed inputs.
@@ -215,6 +281,8 @@ impl Segmenter {
             spans: vec![Span::default(); w * h],
             base: 1,
             next_label: 1,
+            found: None,
+            rejected: None,
         };
         seg.reset_labels();
         seg
@@ -247,6 +315,12 @@ impl Segmenter {
         self.next_label = self.base + FIRST_SEGMENT;
     }
 
+    /// A fresh segment label.
+    fn new_id(&mut self) -> u32 {
+        self.next_label += 1;
+        self.next_label - 1
+    }
+
     /// Searches `grey` (row-major, the size given to [`Segmenter::new`]) for one marker at
     /// threshold `threshold` (black: `grey < threshold`). Pixels with `claimed[i] != 0` read as
     /// white; `None` means nothing is claimed. `start` is the pixel index of the previous
@@ -262,7 +336,166 @@ impl Segmenter {
     ) -> SearchOutcome {
         debug_assert!(grey.len() == self.labels.len());
         self.next_generation();
-        match claimed {
+        let tracking = start.is_some();
+        let len = self.labels.len();
+        let start = start.filter(|&s| s < len).unwrap_or(0);
+        self.scan_with(grey, claimed, threshold, start, tracking, params)
+    }
+
+    /// Goes on with the full search `resume` came from, after its marker was claimed: the same
+    /// outcome as a fresh [`Segmenter::search`] with the same claims and threshold, without
+    /// flooding again what that search already rejected. `None` when another search ran since
+    /// [`Segmenter::release`] or `threshold` is not the search's.
+    pub fn resume(
+        &mut self,
+        grey: &[u8],
+        claimed: &[u8],
+        threshold: u16,
+        resume: Resume,
+        params: &SegmentParams,
+    ) -> Option<SearchOutcome> {
+        if resume.base != self.base || resume.threshold != threshold {
+            return None;
+        }
+        let from = resume.from.min(self.labels.len());
+        Some(self.scan_with(grey, Some(claimed), threshold, from, false, params))
+    }
+
+    /// Called once the marker the last full search found has been claimed in `rect` (min x,
+    /// min y, max x, max y, inclusive; the claim lies inside it, `claimed` holds it). Returns
+    /// where the next full search at the same threshold may go on, or `None` when it must start
+    /// afresh: the search was a tracking one, the marker's fills reached outside `rect`, or a
+    /// segment that a fresh search would fill differently lies in `rect` or, white, next to it.
+    /// One such segment is allowed: the inner segment of the last candidate rejected at the
+    /// inner tests (on a pad the white around its markers, inside a darker floor). The claim
+    /// grows it, so it is grown into the claim and tested again here, as a fresh search would
+    /// fill and test it. Clears the other labels inside `rect`, which the claim turned white.
+    pub fn release(
+        &mut self,
+        grey: &[u8],
+        claimed: &[u8],
+        rect: (usize, usize, usize, usize),
+        params: &SegmentParams,
+    ) -> Option<Resume> {
+        let f = self.found.take().filter(|f| f.base == self.base)?;
+        let (x0, y0, x1, y1) = rect;
+        let (tx0, ty0, tx1, ty1) = f.touched;
+        if tx0 < x0 || ty0 < y0 || tx1 > x1 || ty1 > y1 {
+            return None;
+        }
+        let before = self.rejected.filter(|c| c.base == self.base);
+        let pass = Pass {
+            grey,
+            claims: claimed,
+            threshold: f.threshold,
+        };
+        let grows = self.segments_near(&pass, rect, f.ids, before.map(|c| c.inner_id))?;
+        let keep = before.map_or(BORDER, |c| c.inner_id);
+        for y in y0..=y1 {
+            for l in &mut self.labels[y * self.width + x0..=y * self.width + x1] {
+                // Keep the border and the segment the claim grows; everything else reads as
+                // unclassified again.
+                if *l != BORDER && *l != keep {
+                    *l = 0;
+                }
+            }
+        }
+        if let (true, Some(c)) = (grows, before) {
+            if !self.retest(&pass, c, rect, params) {
+                return None;
+            }
+        }
+        Some(Resume {
+            base: self.base,
+            threshold: f.threshold,
+            from: f.seed + 1,
+        })
+    }
+
+    /// Whether the claim in `rect` changes a segment other than `own`: one with a pixel in
+    /// `rect`, or a white one next to it (it would grow into the claim; a black one next to it
+    /// stays as it is). `None` when it changes one other than `allowed`, else whether it
+    /// changes `allowed`.
+    fn segments_near<C: Claims>(
+        &self,
+        pass: &Pass<'_, C>,
+        rect: (usize, usize, usize, usize),
+        own: [u32; 2],
+        allowed: Option<u32>,
+    ) -> Option<bool> {
+        let (x0, y0, x1, y1) = rect;
+        let w = self.width;
+        let (gx0, gy0) = (x0.saturating_sub(1), y0.saturating_sub(1));
+        let (gx1, gy1) = ((x1 + 1).min(w - 1), (y1 + 1).min(self.height - 1));
+        let first_segment = self.base + FIRST_SEGMENT;
+        let mut near_allowed = false;
+        for y in gy0..=gy1 {
+            for x in gx0..=gx1 {
+                let l = self.labels[y * w + x];
+                if l < first_segment || l >= self.next_label || own.contains(&l) {
+                    continue;
+                }
+                let inside = (x0..=x1).contains(&x) && (y0..=y1).contains(&y);
+                if !inside && pass.is_black(y * w + x) {
+                    continue;
+                }
+                if Some(l) != allowed {
+                    return None;
+                }
+                near_allowed = true;
+            }
+        }
+        Some(near_allowed)
+    }
+
+    /// Grows the rejected candidate `c`'s inner segment into the pixels of `rect` that the claim
+    /// turned white, as a fresh fill would take them, and repeats its inner tests: true when it
+    /// still fails them, so the resumed search may go on.
+    fn retest<C: Claims>(
+        &mut self,
+        pass: &Pass<'_, C>,
+        c: Rejected,
+        rect: (usize, usize, usize, usize),
+        params: &SegmentParams,
+    ) -> bool {
+        let (x0, y0, x1, y1) = rect;
+        let w = self.width;
+        let mut inner = c.inner;
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let q = y * w + x;
+                // Labelled (the segment itself, the border) or black: nothing to grow into.
+                if self.labels[q] >= self.base || pass.is_black(q) {
+                    continue;
+                }
+                let next_to_it = [q - 1, q + 1, q - w, q + w]
+                    .iter()
+                    .any(|&n| self.labels[n] == c.inner_id);
+                if next_to_it {
+                    let grown = self.fill(pass, q, false, 0, c.inner_id);
+                    inner = inner.merged(&grown);
+                }
+            }
+        }
+        if inner_tests_pass(&c.outer, &inner, params) {
+            // It would go on to the circularity test, whose spans are gone: start afresh.
+            return false;
+        }
+        self.rejected = Some(Rejected { inner, ..c });
+        true
+    }
+
+    fn scan_with(
+        &mut self,
+        grey: &[u8],
+        claimed: Option<&[u8]>,
+        threshold: u16,
+        start: usize,
+        tracking: bool,
+        params: &SegmentParams,
+    ) -> SearchOutcome {
+        self.found = None;
+        let outcome = match claimed {
             Some(c) => {
                 debug_assert!(c.len() == self.labels.len());
                 let pass = Pass {
@@ -270,7 +503,7 @@ impl Segmenter {
                     claims: c,
                     threshold,
                 };
-                self.scan(&pass, start, params)
+                self.scan(&pass, start, tracking, params)
             }
             None => {
                 let pass = Pass {
@@ -278,26 +511,32 @@ impl Segmenter {
                     claims: NoClaims,
                     threshold,
                 };
-                self.scan(&pass, start, params)
+                self.scan(&pass, start, tracking, params)
             }
+        };
+        if tracking {
+            // Only a full search's raster order makes its labels reusable.
+            self.found = None;
         }
+        outcome
     }
 
-    /// The raster scan from `start` (wrapping once round the image) to the first marker.
+    /// The raster scan from `start` to the first marker, wrapping once round the image when
+    /// `tracking`.
     fn scan<C: Claims>(
         &mut self,
         pass: &Pass<'_, C>,
-        start: Option<usize>,
+        start: usize,
+        tracking: bool,
         params: &SegmentParams,
     ) -> SearchOutcome {
         let len = self.labels.len();
-        let tracking = start.is_some();
-        let start = start.filter(|&s| s < len).unwrap_or(0);
         let black_free = self.base + BLACK;
         let mut examined = 0u32;
         let mut found = None;
-        // Two spans, start..len then 0..start: the scan wraps once.
-        'spans: for (from, to) in [(start, len), (0, start)] {
+        // Two spans, start..len then 0..start (tracking only): the scan wraps once.
+        let wrap_to = if tracking { start } else { 0 };
+        'spans: for (from, to) in [(start, len), (0, wrap_to)] {
             let mut p = from;
             while p < to {
                 // Runs of dark pixels (a flooded floor) are walked one by one; bright ones are
@@ -335,7 +574,8 @@ impl Segmenter {
     ) -> Option<Blob> {
         let d = params.diameter_ratio;
         *examined += 1;
-        let outer = self.fill(pass, seed, true, 0);
+        let outer_id = self.new_id();
+        let outer = self.fill(pass, seed, true, 0, outer_id);
         if outer.size <= params.min_size_px as u64 {
             return None;
         }
@@ -364,28 +604,16 @@ impl Segmenter {
             return None;
         }
         *examined += 1;
+        let inner_id = self.new_id();
         // The inner segment's spans follow the outer's, so the moments can read both.
-        let inner = self.fill(pass, centre, false, outer.spans);
-        if inner.size <= params.min_size_px as u64 {
-            return None;
-        }
-        if let Some(tol) = params.roundness_tolerance {
-            if (inner.roundness(PI / 4.0) - 1.0).abs() >= tol {
-                return None;
-            }
-        }
-        let areas_ratio = (1.0 - d * d) / (d * d);
-        let r = outer.size as f64 / areas_ratio / inner.size as f64;
-        if (r - 1.0).abs() >= params.area_ratio_tolerance {
-            return None;
-        }
-        let (ocx, ocy) = outer.centre();
-        let (icx, icy) = inner.centre();
-        let tol_x =
-            params.concentricity_px + params.concentricity_ratio * (outer.maxx - outer.minx) as f64;
-        let tol_y =
-            params.concentricity_px + params.concentricity_ratio * (outer.maxy - outer.miny) as f64;
-        if (icx - ocx).abs() > tol_x || (icy - ocy).abs() > tol_y {
+        let inner = self.fill(pass, centre, false, outer.spans, inner_id);
+        if !inner_tests_pass(&outer, &inner, params) {
+            self.rejected = Some(Rejected {
+                base: self.base,
+                outer,
+                inner,
+                inner_id,
+            });
             return None;
         }
         // Moments of the whole filled disc: the outer segment's pixels plus the inner's.
@@ -393,8 +621,23 @@ impl Segmenter {
         let m = disc_moments(&self.spans[..outer.spans + inner.spans]);
         let circularity = 4.0 * PI * m.m0 * m.m1 / n_total as f64;
         if (circularity - 1.0).abs() >= params.circularity_tolerance {
+            // Its spans are gone by the time a claim could change it: no re-test.
+            self.rejected = None;
             return None;
         }
+        let grown = |v: u32| v as usize + 1;
+        self.found = Some(Found {
+            base: self.base,
+            threshold: pass.threshold,
+            seed,
+            ids: [outer_id, inner_id],
+            touched: (
+                outer.minx.min(inner.minx) as usize - 1,
+                outer.miny.min(inner.miny) as usize - 1,
+                grown(outer.maxx.max(inner.maxx)),
+                grown(outer.maxy.max(inner.maxy)),
+            ),
+        });
         Some(Blob {
             x: m.x,
             y: m.y,
@@ -420,10 +663,9 @@ impl Segmenter {
         seed: usize,
         want_black: bool,
         first: usize,
+        id: u32,
     ) -> Stats {
         let w = self.width;
-        let id = self.next_label;
-        self.next_label += 1;
         let (other_label, same_free) = if want_black {
             (self.base + WHITE, self.base + BLACK)
         } else {
@@ -588,6 +830,32 @@ fn disc_moments(spans: &[Span]) -> DiscMoments {
     }
 }
 
+/// §4.3 steps 4–6 on a candidate's outer and inner segments: the inner's size and roundness,
+/// the area ratio and the concentricity.
+fn inner_tests_pass(outer: &Stats, inner: &Stats, params: &SegmentParams) -> bool {
+    if inner.size <= params.min_size_px as u64 {
+        return false;
+    }
+    if let Some(tol) = params.roundness_tolerance {
+        if (inner.roundness(PI / 4.0) - 1.0).abs() >= tol {
+            return false;
+        }
+    }
+    let d = params.diameter_ratio;
+    let areas_ratio = (1.0 - d * d) / (d * d);
+    let r = outer.size as f64 / areas_ratio / inner.size as f64;
+    if (r - 1.0).abs() >= params.area_ratio_tolerance {
+        return false;
+    }
+    let (ocx, ocy) = outer.centre();
+    let (icx, icy) = inner.centre();
+    let tol_x =
+        params.concentricity_px + params.concentricity_ratio * (outer.maxx - outer.minx) as f64;
+    let tol_y =
+        params.concentricity_px + params.concentricity_ratio * (outer.maxy - outer.miny) as f64;
+    (icx - ocx).abs() <= tol_x && (icy - ocy).abs() <= tol_y
+}
+
 /// The threshold sweep after a failed search (§4.2): returns the new threshold and updates the
 /// failure count.
 pub fn threshold_after_failure(num_failed: &mut u32) -> u16 {
@@ -709,6 +977,151 @@ mod tests {
             let tracked = seg.search(&ring, None, 128, Some(start), &params);
             assert_eq!(tracked.blob, fresh.blob);
         }
+    }
+
+    /// Six rings on a speckled floor with dark patches; the first ring has a speck just inside
+    /// its claim, before it in raster order.
+    fn rings_on_a_speckled_floor(w: usize, h: usize) -> (Vec<u8>, usize) {
+        let centres = [
+            (40.0, 35.0),
+            (110.0, 38.0),
+            (175.0, 33.0),
+            (45.0, 110.0),
+            (112.0, 105.0),
+        ];
+        let mut img = vec![215u8; w * h];
+        let mut rng = 0x9e37_79b9_u32;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng
+        };
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                let clear = centres
+                    .iter()
+                    .chain(&[(178.0, 108.0)])
+                    .all(|&(cx, cy)| (x as f64 - cx).abs().max((y as f64 - cy).abs()) > 30.0);
+                if clear && next() % 100 < 4 {
+                    img[y * w + x] = 40;
+                }
+            }
+        }
+        // Dark patches big enough to pass the size test and be filled inside.
+        for &(px, py) in &[(75usize, 70usize), (150, 72), (10, 140)] {
+            for y in py..py + 8 {
+                img[y * w + px..y * w + px + 9].fill(50);
+            }
+        }
+        for &(cx, cy) in centres.iter().chain(&[(178.0, 108.0)]) {
+            let ring = ring_image(w, h, cx, cy, 22.0, 0.5);
+            for (p, &v) in img.iter_mut().zip(&ring) {
+                if v < 128 {
+                    *p = v;
+                }
+            }
+        }
+        // The speck: above the first ring, inside the claim's margin.
+        img[(35 - 24) * w + 40] = 40;
+        (img, centres.len() + 1)
+    }
+
+    /// Two rings in a white window of a dark floor, inside a white margin: the floor is a
+    /// candidate whose inner segment, the window, touches both rings' claims.
+    fn rings_in_a_window(w: usize, h: usize) -> Vec<u8> {
+        let mut img = vec![215u8; w * h];
+        for y in 4..h - 4 {
+            img[y * w + 4..y * w + w - 4].fill(45);
+        }
+        let (cx, cy) = (w / 2, h / 2);
+        // Small against the floor, so the floor fails the area ratio (§4.3 step 5).
+        for y in cy - 16..cy + 17 {
+            img[y * w + cx - 45..y * w + cx + 45].fill(215);
+        }
+        for ring_cx in [cx as f64 - 25.0, cx as f64 + 25.0] {
+            let ring = ring_image(w, h, ring_cx, cy as f64, 12.0, 0.5);
+            for (p, &v) in img.iter_mut().zip(&ring) {
+                if v < 128 {
+                    *p = v;
+                }
+            }
+        }
+        img
+    }
+
+    /// Searches `img` again and again, claiming each marker found (its box and 3 px), once
+    /// resuming where it can and once afresh; asserts the two find the same and returns the
+    /// markers found, the searches resumed and the fresh starts after a claim.
+    fn search_and_claim_all(img: &[u8], w: usize, h: usize) -> (usize, usize, usize) {
+        let params = SegmentParams::default();
+        let mut claimed = vec![0u8; w * h];
+        let mut seg = Segmenter::new(w as u32, h as u32);
+        let mut fresh = Segmenter::new(w as u32, h as u32);
+        let (mut resume, mut resumed, mut restarted, mut found) = (None, 0, 0, 0);
+        loop {
+            let expected = fresh.search(img, Some(&claimed), 128, None, &params);
+            let got = match resume.and_then(|r| seg.resume(img, &claimed, 128, r, &params)) {
+                Some(outcome) => {
+                    resumed += 1;
+                    outcome
+                }
+                None => seg.search(img, Some(&claimed), 128, None, &params),
+            };
+            assert_eq!(got.blob, expected.blob, "search {}", found + 1);
+            let Some(b) = got.blob else { break };
+            found += 1;
+            let (x0, y0) = (b.bbox.0 as usize - 3, b.bbox.1 as usize - 3);
+            let x1 = (b.bbox.2 as usize + 3).min(w - 1);
+            let y1 = (b.bbox.3 as usize + 3).min(h - 1);
+            for y in y0..=y1 {
+                claimed[y * w + x0..=y * w + x1].fill(1);
+            }
+            resume = seg.release(img, &claimed, (x0, y0, x1, y1), &params);
+            restarted += usize::from(resume.is_none());
+        }
+        (found, resumed, restarted)
+    }
+
+    #[test]
+    fn a_resumed_full_search_finds_what_a_fresh_one_finds() {
+        let (w, h) = (220, 150);
+        let (img, rings) = rings_on_a_speckled_floor(w, h);
+        let (found, resumed, restarted) = search_and_claim_all(&img, w, h);
+        assert_eq!(found, rings);
+        assert!(resumed >= 3, "resumed {resumed} times");
+        assert!(
+            restarted >= 1,
+            "the speck next to the first ring forces a fresh search"
+        );
+        // The floor's window grows with each claim: tested again, it still fails, so both
+        // searches after a claim resume.
+        let window = rings_in_a_window(w, h);
+        assert_eq!(search_and_claim_all(&window, w, h), (2, 2, 0));
+    }
+
+    #[test]
+    fn a_resume_needs_the_same_threshold_and_no_search_between() {
+        let (w, h) = (120, 100);
+        let params = SegmentParams::default();
+        let ring = ring_image(w, h, 60.0, 50.0, 22.0, 0.5);
+        let none = vec![0u8; w * h];
+        let rect = (30, 20, 90, 80);
+        let mut seg = Segmenter::new(w as u32, h as u32);
+        assert!(seg.search(&ring, None, 128, None, &params).blob.is_some());
+        let resume = seg
+            .release(&ring, &none, rect, &params)
+            .expect("nothing else near");
+        assert!(seg.resume(&ring, &none, 100, resume, &params).is_none());
+        seg.search(&ring, None, 128, None, &params);
+        assert!(seg.resume(&ring, &none, 128, resume, &params).is_none());
+        // A tracking search leaves nothing to resume.
+        let start = 50 * w + 60;
+        assert!(seg
+            .search(&ring, None, 128, Some(start), &params)
+            .blob
+            .is_some());
+        assert!(seg.release(&ring, &none, rect, &params).is_none());
     }
 
     #[test]
