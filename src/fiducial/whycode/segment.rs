@@ -224,13 +224,6 @@ pub struct Resume {
     from: usize,
 }
 
-impl Resume {
-    /// The threshold the resumed search must use.
-    pub fn threshold(&self) -> u16 {
-        self.threshold
-    }
-}
-
 /// The scratch of one segmentation: label buffer, fill stack and spans, sized once for the image.
 #[derive(Debug, Clone)]
 pub struct Segmenter {
