@@ -53,8 +53,9 @@ pub fn default_commit_height_m(kind: Kind) -> f64 {
         Kind::AprilTag41h12 | Kind::AprilTag36h11 => 0.4,
         // The 0.28 m single WhyCode fills the view sooner; the ring must stay whole in the frame.
         Kind::WhycodeOrig | Kind::WhycodeEllipse => 0.5,
-        // The bundle's 0.10 m members stay resolvable and inside the view down to here.
-        Kind::WhycodeMulti => 0.45,
+        // Below about 0.33 m the outer members leave the view; the centre one's print stays whole
+        // here up to about 0.09 m of planar error with the gimbal at -85 deg (docs/phases.md).
+        Kind::WhycodeMulti => 0.3,
     }
 }
 

@@ -3,8 +3,15 @@
 //! Owns the per-run state the records need: the previous pad normal, for the
 //! orientation-discontinuity flag (method.md §5). A search that starts again forgets it, so a jump
 //! across the gap of a lost pad is not counted as a discontinuity.
+//!
+//! The normals are compared in the level frame, turned by the camera attitude the vehicle reported
+//! for each capture, so a gimbal tilting between two detections (up to 16 deg across a short loss
+//! at 7 Hz) is not counted as the estimate's jump; a pad lies level, so its normal there is the
+//! same whatever the camera does. Without a reported attitude the camera frame is all there is
+//! (the precursor study's case: consecutive frames of a 30 Hz video, between which a camera turns
+//! by a fraction of a degree). docs/benchmarks.md, "What a discontinuity counts".
 
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
 
 use super::FrameRecord;
 use crate::control::phase::Phase;
@@ -32,6 +39,8 @@ pub struct FrameFacts<'a> {
     pub update: Option<TrackerUpdate>,
     /// The truth at its capture, where known.
     pub truth: Option<FrameTruth>,
+    /// The camera attitude the vehicle reported for its capture, where it reports one.
+    pub level_from_cam: Option<UnitQuaternion<f64>>,
 }
 
 /// What one tick did.
@@ -55,7 +64,7 @@ pub struct TickFacts<'a> {
 #[derive(Debug, Default)]
 pub struct RecordBuilder {
     records: Vec<FrameRecord>,
-    last_normal: Option<Vector3<f64>>,
+    last_normal: Option<Compared>,
 }
 
 impl RecordBuilder {
@@ -139,10 +148,9 @@ impl RecordBuilder {
         rec.chosen_candidate = Some(e.chosen_index as u8);
         rec.reprojection_rms_px = Some(o.candidates[0].reprojection_rms_px);
         rec.other_rms_px = Some(o.candidates[1].reprojection_rms_px);
-        rec.normal_jump = self
-            .last_normal
-            .map(|n| angle_between(&n, &e.normal_cam) > DISCONTINUITY_RAD);
-        self.last_normal = Some(e.normal_cam);
+        let normal = Compared::of(f.level_from_cam.as_ref(), &e.normal_cam);
+        rec.normal_jump = self.last_normal.and_then(|n| n.jumped_to(&normal));
+        self.last_normal = Some(normal);
         rec.candidate_wrong = f.truth.map(|t| {
             candidate_is_wrong(
                 &(o.candidates[0].rotation * Vector3::z()),
@@ -155,5 +163,135 @@ impl RecordBuilder {
     /// The records, in tick order.
     pub fn into_records(self) -> Vec<FrameRecord> {
         self.records
+    }
+}
+
+/// A chosen pad normal as the discontinuity flag compares it: in the level frame where the
+/// camera attitude is known, else in the camera's.
+#[derive(Debug, Clone, Copy)]
+struct Compared {
+    normal: Vector3<f64>,
+    levelled: bool,
+}
+
+impl Compared {
+    fn of(level_from_cam: Option<&UnitQuaternion<f64>>, normal_cam: &Vector3<f64>) -> Self {
+        match level_from_cam {
+            Some(r) => Compared {
+                normal: r * normal_cam,
+                levelled: true,
+            },
+            None => Compared {
+                normal: *normal_cam,
+                levelled: false,
+            },
+        }
+    }
+
+    /// Whether `next` turned beyond the threshold; `None` when the two are in different frames
+    /// (the attitude came or went), which cannot be compared.
+    fn jumped_to(&self, next: &Compared) -> Option<bool> {
+        (self.levelled == next.levelled)
+            .then(|| angle_between(&self.normal, &next.normal) > DISCONTINUITY_RAD)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The exact normal of a level pad seen by a camera tilted `tilt_deg` below the horizon.
+    fn seen_at(tilt_deg: f64) -> (UnitQuaternion<f64>, Vector3<f64>) {
+        let level_from_cam = UnitQuaternion::from_euler_angles(tilt_deg.to_radians(), 0.0, 0.0);
+        let level_normal = Vector3::new(0.0, 0.0, -1.0);
+        (level_from_cam, level_from_cam.inverse() * level_normal)
+    }
+
+    #[test]
+    fn a_tilting_camera_is_not_a_jump_but_a_turning_estimate_is() {
+        let (r0, n0) = seen_at(-20.0);
+        let (r1, n1) = seen_at(-50.0);
+        let a = Compared::of(Some(&r0), &n0);
+        assert_eq!(a.jumped_to(&Compared::of(Some(&r1), &n1)), Some(false));
+        // Without the attitude the same two exact estimates differ by the camera's 30 deg.
+        let blind = Compared::of(None, &n0).jumped_to(&Compared::of(None, &n1));
+        assert_eq!(blind, Some(true));
+        // A camera at rest whose estimate turns by 25 deg is a jump with or without it.
+        let flip = UnitQuaternion::from_euler_angles(25f64.to_radians(), 0.0, 0.0) * n0;
+        assert_eq!(a.jumped_to(&Compared::of(Some(&r0), &flip)), Some(true));
+        let blind_flip = Compared::of(None, &n0).jumped_to(&Compared::of(None, &flip));
+        assert_eq!(blind_flip, Some(true));
+        // An attitude that comes or goes leaves nothing to compare with.
+        assert_eq!(a.jumped_to(&Compared::of(None, &n1)), None);
+    }
+
+    /// One detection of the pad with the normal `normal_cam`, the camera at `level_from_cam`.
+    fn detection_jumped(
+        b: &mut RecordBuilder,
+        seq: u64,
+        level_from_cam: UnitQuaternion<f64>,
+        normal_cam: Vector3<f64>,
+    ) -> Option<bool> {
+        let frame = Frame {
+            seq,
+            capture_time: Timestamp::from_secs_f64(seq as f64 * 0.1),
+            image: image::GrayImage::new(1, 1),
+        };
+        let candidate = crate::types::PadPoseCandidate {
+            rotation: UnitQuaternion::identity(),
+            translation_m: Vector3::new(0.0, 0.0, 1.0),
+            reprojection_rms_px: 0.1,
+        };
+        let estimate = PadEstimate {
+            observation: crate::types::PadObservation {
+                capture_time: frame.capture_time,
+                position_target: Vector3::new(0.0, 1.0, -1.0),
+                u: 0.0,
+                v: 0.0,
+                yaw_rad: 0.0,
+                candidates: [candidate; 2],
+                members: 1,
+            },
+            chosen_index: 0,
+            normal_cam,
+        };
+        let facts = FrameFacts {
+            frame: &frame,
+            detect_ms: 1.0,
+            estimate: Some(&estimate),
+            update: None,
+            truth: None,
+            level_from_cam: Some(level_from_cam),
+        };
+        b.push(&TickFacts {
+            now: frame.capture_time,
+            phase: Phase::Approach,
+            sent: Command::NEUTRAL,
+            state: None,
+            frame: Some(facts),
+            tracked: None,
+        })
+        .normal_jump
+    }
+
+    #[test]
+    fn the_records_flag_the_estimate_turning_not_the_gimbal() {
+        let mut b = RecordBuilder::new();
+        let (r0, n0) = seen_at(-20.0);
+        let (r1, n1) = seen_at(-50.0);
+        assert_eq!(detection_jumped(&mut b, 1, r0, n0), None, "nothing before");
+        assert_eq!(
+            detection_jumped(&mut b, 2, r1, n1),
+            Some(false),
+            "the gimbal tilted"
+        );
+        let flip = UnitQuaternion::from_euler_angles(25f64.to_radians(), 0.0, 0.0) * n1;
+        assert_eq!(
+            detection_jumped(&mut b, 3, r1, flip),
+            Some(true),
+            "the estimate flipped"
+        );
+        b.search_restarted();
+        assert_eq!(detection_jumped(&mut b, 4, r0, n0), None, "a new search");
     }
 }

@@ -134,7 +134,8 @@ pub struct RunSummary {
     /// `normal_jump` set).
     pub detection_pairs: usize,
     /// Of `detection_pairs`, the fraction whose pad normal jumped by more than 20 deg: the
-    /// paper's orientation-discontinuity rate.
+    /// paper's orientation-discontinuity rate (compared in the level frame where the camera
+    /// attitude is reported, `record::build`).
     pub discontinuity_rate: Option<f64>,
     /// Median detection wall time over the processed frames (ms).
     pub detect_ms_median: Option<f64>,

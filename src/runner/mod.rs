@@ -21,6 +21,7 @@ pub mod freshness;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::Context;
+use nalgebra::UnitQuaternion;
 use tracing::{info, warn};
 
 pub use self::freshness::{Freshness, Hold, LoopConfig, StaleError};
@@ -199,6 +200,7 @@ struct Loop {
 /// What a frame gave in one tick.
 struct Seen {
     frame: Frame,
+    level_from_cam: Option<UnitQuaternion<f64>>,
     detect_ms: f64,
     estimate: Option<PadEstimate>,
     update: Option<TrackerUpdate>,
@@ -311,6 +313,7 @@ impl Loop {
         self.newest_detected = estimate.is_some();
         Ok(Seen {
             frame,
+            level_from_cam: attitude,
             detect_ms,
             estimate,
             update,
@@ -469,6 +472,7 @@ impl Loop {
             estimate: s.estimate.as_ref(),
             update: s.update,
             truth: io.truth.and_then(|t| t.frame_truth(s.frame.seq)),
+            level_from_cam: s.level_from_cam,
         });
         self.records.push(&TickFacts {
             now,

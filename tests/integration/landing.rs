@@ -164,9 +164,13 @@ fn whycode_ellipse_sweep_lands_nine_of_ten() {
     assert_nine_of_ten(&sweep("whycode-ellipse"));
 }
 
+/// Below WhyCode Multi's former 0.45 m commit height (docs/phases.md): the lowest descent frame
+/// of a calm landing, captured about a second before the commit at 0.3 m, is below this.
+const MULTI_LOW_FRAME_BELOW_M: f64 = 0.36;
+
 #[test]
-fn whycode_multi_flies_every_phase_and_lands() {
-    let r = fly(
+fn whycode_multi_flies_every_phase_and_keeps_the_pad_down_to_its_commit() {
+    let (r, records) = fiducial_lander::cli::fly::fly_recorded(
         &args(&[
             "--marker",
             "whycode-multi",
@@ -175,6 +179,7 @@ fn whycode_multi_flies_every_phase_and_lands() {
             "--pad-yaw",
             "54",
         ]),
+        None,
         None,
     )
     .expect("flight runs");
@@ -192,6 +197,23 @@ fn whycode_multi_flies_every_phase_and_lands() {
         );
     }
     assert!(r.on_pad, "{r:?}");
+    let descent: Vec<_> = records
+        .iter()
+        .filter(|r| r.frame_seq.is_some() && r.phase == Phase::Descent)
+        .collect();
+    assert!(
+        descent.iter().all(|r| r.detected),
+        "a descent frame lost the pad"
+    );
+    // The truth at capture: the camera's height above the pad.
+    let low = descent
+        .iter()
+        .filter(|r| r.true_up_m.is_some_and(|up| -up < MULTI_LOW_FRAME_BELOW_M))
+        .count();
+    assert!(
+        low >= 1,
+        "no descent frame below {MULTI_LOW_FRAME_BELOW_M} m"
+    );
 }
 
 /// The nested 24h10 pad: its inner tags keep it tracked after the outer tag leaves the view, as
