@@ -94,9 +94,9 @@ pub struct FrameRecord {
     /// Simulator only: the chosen orientation is more than 20 deg from the truth while the other
     /// candidate is closer.
     pub candidate_wrong: Option<bool>,
-    /// The pad normal jumped by more than 20 deg since the previous detection (in the pad's frame
-    /// where the simulator's truth is known, so the camera's own turn does not count). The runner
-    /// leaves it `None` on the first detection of a run, which has no previous one.
+    /// The pad normal jumped by more than 20 deg since the previous detection (in the level frame
+    /// where the vehicle reports the camera attitude, so the gimbal's own tilt does not count).
+    /// The runner leaves it `None` on the first detection of a run, which has no previous one.
     pub normal_jump: Option<bool>,
     /// RMS reprojection error of the chosen candidate (px).
     pub reprojection_rms_px: Option<f64>,
