@@ -8,6 +8,7 @@
 
 use std::time::Duration;
 
+use nalgebra::Vector3;
 use tracing::info;
 
 use super::drift::DriftIntegral;
@@ -326,10 +327,7 @@ impl PhaseController {
         };
         cmd.gimbal_tilt_rate_dps = match state.gimbal_tilt_rad {
             Some(tilt) => {
-                let want =
-                    t.z.atan2(planar)
-                        .to_degrees()
-                        .clamp(cfg.gimbal_min_deg, cfg.gimbal_max_deg);
+                let want = gimbal_tilt_towards(&t).clamp(cfg.gimbal_min_deg, cfg.gimbal_max_deg);
                 cfg.tilt_gain_per_s * (want - tilt.to_degrees())
             }
             None => -cfg.tilt_gain_dps_per_v * pad.v,
@@ -341,10 +339,19 @@ impl PhaseController {
     }
 }
 
+/// The gimbal tilt (degrees, 0 forward, negative down) that puts the pad at `target_level_m`
+/// on the image's centre row. A tilt turns the camera about its right axis, so the row depends
+/// only on the forward and up components: a pad to the side needs no more tilt than one ahead,
+/// and a pad behind (an overshoot) needs more than straight down, which the limit then holds.
+fn gimbal_tilt_towards(target_level_m: &Vector3<f64>) -> f64 {
+    target_level_m.z.atan2(target_level_m.y).to_degrees()
+}
+
 /// The descent's up command (before the clamp) at a planar error of `planar_m` and `height_m`
-/// above the pad: slowed as the error grows (held beyond the stop radius), aimed a little past
-/// the commit height so it never stalls just above it, but only at the commit height while the
-/// error is outside the commit radius, where it waits for the commit.
+/// above the pad: slowed as the error grows beyond what the planar loop removes before the
+/// commit height (held beyond the stop radius), aimed a little past the commit height so it
+/// never stalls just above it, but only at the commit height while the error is outside the
+/// commit radius, where it waits for the commit.
 fn descent_up_mps(cfg: &ControlConfig, planar_m: f64, height_m: f64) -> f64 {
     let above_commit = height_m - cfg.commit_height_m;
     let aim_past = if phase::within_radius(planar_m, cfg.commit_radius_m) {
@@ -352,7 +359,14 @@ fn descent_up_mps(cfg: &ControlConfig, planar_m: f64, height_m: f64) -> f64 {
     } else {
         0.0
     };
-    let share = phase::descent_share(planar_m, cfg.descent_radius_m, cfg.descent_stop_radius_m);
+    let (full, stop) = phase::descent_radii(
+        above_commit,
+        cfg.planar_gain_per_s,
+        cfg.limits.descent_mps,
+        (cfg.descent_radius_m, cfg.descent_stop_radius_m),
+        cfg.alignment_radius_m,
+    );
+    let share = phase::descent_share(planar_m, full, stop);
     -cfg.descent_gain_per_s * share * (above_commit + aim_past).max(0.0)
 }
 
@@ -558,16 +572,33 @@ mod tests {
         c.phase = Phase::Descent;
         let full = descent_step(&mut c, 0.0, 0.0, 1.0).command.up_mps;
         assert_eq!(full, -cfg.limits.descent_mps, "clamped at the limit");
-        // 0.9 m, outside the commit radius: aimed at the commit height, 0.5 m above it, times
-        // the gain, 0.25 m/s before the clamp; half of it at 0.08 m.
-        let slowed = descent_step(&mut c, 0.1, 0.08, 0.9).command.up_mps;
+        // 0.5 m, outside the commit radius: aimed at the commit height, 0.1 m above it, times
+        // the gain, 0.05 m/s; half of it midway between the radii there (0.5 s above the
+        // commit height at full speed, so the base radii grown by exp(0.25)).
+        let grow = 0.25f64.exp();
+        let (full_r, stop_r) = (0.06 * grow, 0.10 * grow);
+        let slowed = descent_step(&mut c, 0.1, 0.5 * (full_r + stop_r), 0.5)
+            .command
+            .up_mps;
         assert!(
-            (slowed + 0.5 * 0.25).abs() < 1e-9,
-            "half speed at 0.08 m: {slowed}"
+            (slowed + 0.5 * 0.05).abs() < 1e-9,
+            "half speed midway: {slowed}"
         );
-        let held = descent_step(&mut c, 0.2, 0.12, 0.9);
+        let held = descent_step(&mut c, 0.2, stop_r + 0.005, 0.5);
         assert_eq!(held.command.up_mps, 0.0, "beyond the stop radius");
         assert_eq!(held.phase, Phase::Descent);
+        // Higher up the planar loop removes more on the way: at 1.0 m the radii are capped at
+        // 0.10 and 0.20 m, so 0.10 m is full speed and the error held at 0.5 m slows it by a third.
+        let high = descent_step(&mut c, 0.25, 0.10, 1.0).command.up_mps;
+        assert_eq!(
+            high, -cfg.limits.descent_mps,
+            "0.6 m above the commit height"
+        );
+        let high = descent_step(&mut c, 0.26, stop_r + 0.005, 1.0)
+            .command
+            .up_mps;
+        let want = -0.5 * 0.6 * (0.20 - (stop_r + 0.005)) / 0.10;
+        assert!((high - want).abs() < 1e-9, "{high} against {want}");
         // At the commit height, 5 cm off: hold there, no commit.
         let waiting = descent_step(&mut c, 0.3, 0.05, 0.4);
         assert_eq!(waiting.phase, Phase::Descent);
@@ -579,6 +610,37 @@ mod tests {
         let commit = descent_step(&mut c, 0.5, 0.02, 0.4);
         assert_eq!(commit.phase, Phase::LandingCommit);
         assert_eq!(commit.action, Some(Action::CommitLanding));
+    }
+
+    #[test]
+    fn the_gimbal_follows_the_pad_in_its_own_plane_and_stays_down_for_one_behind() {
+        let near = |x: f64, y: f64| gimbal_tilt_towards(&Vector3::new(x, y, -0.2));
+        assert!((near(0.0, 0.2) + 45.0).abs() < 1e-9);
+        assert!((near(0.3, 0.2) + 45.0).abs() < 1e-9, "a pad to the side");
+        assert!(
+            near(0.0, -0.07) < -90.0,
+            "a pad behind: {}",
+            near(0.0, -0.07)
+        );
+        // Hovering 7 cm past the pad at 0.2 m with the gimbal at -71 deg: tilt down, not up.
+        let cfg = ControlConfig::default();
+        let mut c = PhaseController::new(cfg);
+        c.started = true;
+        c.phase = Phase::Descent;
+        let s = state(FlightStatus::Flying, 0.2, -71.0);
+        let p = pad(Vector3::new(0.0, -0.07, -0.2), 0.0, 0.0);
+        let out = c.step(&ControlInput {
+            now: Timestamp::from_secs_f64(0.0),
+            state: &s,
+            pad: Some(&p),
+            newest_capture: Timestamp::from_secs_f64(0.0),
+            detected: true,
+        });
+        assert!(
+            out.command.gimbal_tilt_rate_dps < 0.0,
+            "{}",
+            out.command.gimbal_tilt_rate_dps
+        );
     }
 
     #[test]

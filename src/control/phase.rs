@@ -126,6 +126,28 @@ pub fn descent_share(planar_m: f64, full_m: f64, stop_m: f64) -> f64 {
     }
 }
 
+/// The descent's full-speed and stop radii (`descent_share`'s) at `above_commit_m` above the
+/// commit height. An error e shrinks as e·exp(-gain·t) under the planar loop, so one that is
+/// still t = above_commit / full descent speed away from the commit height will have shrunk by
+/// exp(gain·t) there: the radii grow by that factor, up to the alignment radius (full) and twice
+/// it (stop, where the descent returns to the approach), and are the base radii at the commit
+/// height, where the touchdown is decided.
+pub fn descent_radii(
+    above_commit_m: f64,
+    planar_gain_per_s: f64,
+    descent_mps: f64,
+    base_m: (f64, f64),
+    alignment_radius_m: f64,
+) -> (f64, f64) {
+    let t = above_commit_m.max(0.0) / descent_mps;
+    let grow = (planar_gain_per_s * t).exp();
+    let (full, stop) = base_m;
+    (
+        (full * grow).min(alignment_radius_m.max(full)),
+        (stop * grow).min((2.0 * alignment_radius_m).max(stop)),
+    )
+}
+
 /// The backend reports touchdown with motors off.
 pub fn touched_down(state: &VehicleState) -> bool {
     state.status == FlightStatus::Landed
@@ -249,6 +271,32 @@ mod tests {
         }
         assert_eq!(descent_share(0.06, 0.06, 0.06), 1.0, "no taper");
         assert_eq!(descent_share(0.0601, 0.06, 0.06), 0.0, "no taper");
+    }
+
+    #[test]
+    fn descent_radii_grow_with_the_time_left_above_the_commit() {
+        let radii = |above| descent_radii(above, 0.5, 0.2, (0.06, 0.10), 0.10);
+        assert_eq!(
+            radii(0.0),
+            (0.06, 0.10),
+            "the base radii at the commit height"
+        );
+        assert_eq!(radii(-0.05), (0.06, 0.10), "and below it");
+        // 0.14 m above: 0.7 s at 0.2 m/s, grown by exp(0.35).
+        let (full, stop) = radii(0.14);
+        let grow = 0.35f64.exp();
+        assert!((full - 0.06 * grow).abs() < 1e-12, "{full}");
+        assert!((stop - 0.10 * grow).abs() < 1e-12, "{stop}");
+        assert_eq!(
+            radii(0.9),
+            (0.10, 0.20),
+            "capped: alignment radius, twice it"
+        );
+        assert_eq!(
+            descent_radii(0.9, 0.5, 0.2, (0.15, 0.25), 0.10),
+            (0.15, 0.25),
+            "never below the configured radii"
+        );
     }
 
     #[test]

@@ -148,15 +148,15 @@ impl RecordBuilder {
         rec.chosen_candidate = Some(e.chosen_index as u8);
         rec.reprojection_rms_px = Some(o.candidates[0].reprojection_rms_px);
         rec.other_rms_px = Some(o.candidates[1].reprojection_rms_px);
+        let normals = o.candidates.map(|c| c.rotation * Vector3::z());
+        rec.candidates_apart_deg = Some(angle_between(&normals[0], &normals[1]).to_degrees());
         let normal = Compared::of(f.level_from_cam.as_ref(), &e.normal_cam);
-        rec.normal_jump = self.last_normal.and_then(|n| n.jumped_to(&normal));
+        let turn = self.last_normal.and_then(|n| n.turn_to(&normal));
+        rec.normal_turn_deg = turn.map(f64::to_degrees);
+        rec.normal_jump = turn.map(|a| a > DISCONTINUITY_RAD);
         self.last_normal = Some(normal);
         rec.candidate_wrong = f.truth.map(|t| {
-            candidate_is_wrong(
-                &(o.candidates[0].rotation * Vector3::z()),
-                &(o.candidates[1].rotation * Vector3::z()),
-                &(t.cam_from_pad * Vector3::z()),
-            )
+            candidate_is_wrong(&normals[0], &normals[1], &(t.cam_from_pad * Vector3::z()))
         });
     }
 
@@ -188,11 +188,16 @@ impl Compared {
         }
     }
 
-    /// Whether `next` turned beyond the threshold; `None` when the two are in different frames
-    /// (the attitude came or went), which cannot be compared.
+    /// How far the normal turned to `next`, radians; `None` when the two are in different
+    /// frames (the attitude came or went), which cannot be compared.
+    fn turn_to(&self, next: &Compared) -> Option<f64> {
+        (self.levelled == next.levelled).then(|| angle_between(&self.normal, &next.normal))
+    }
+
+    /// Whether `next` turned beyond the threshold (`None` as for `turn_to`).
+    #[cfg(test)]
     fn jumped_to(&self, next: &Compared) -> Option<bool> {
-        (self.levelled == next.levelled)
-            .then(|| angle_between(&self.normal, &next.normal) > DISCONTINUITY_RAD)
+        self.turn_to(next).map(|a| a > DISCONTINUITY_RAD)
     }
 }
 
@@ -225,13 +230,14 @@ mod tests {
         assert_eq!(a.jumped_to(&Compared::of(None, &n1)), None);
     }
 
-    /// One detection of the pad with the normal `normal_cam`, the camera at `level_from_cam`.
-    fn detection_jumped(
+    /// The record of one detection of the pad with the normal `normal_cam`, the camera at
+    /// `level_from_cam`.
+    fn detection(
         b: &mut RecordBuilder,
         seq: u64,
         level_from_cam: UnitQuaternion<f64>,
         normal_cam: Vector3<f64>,
-    ) -> Option<bool> {
+    ) -> FrameRecord {
         let frame = Frame {
             seq,
             capture_time: Timestamp::from_secs_f64(seq as f64 * 0.1),
@@ -271,7 +277,7 @@ mod tests {
             frame: Some(facts),
             tracked: None,
         })
-        .normal_jump
+        .clone()
     }
 
     #[test]
@@ -279,19 +285,27 @@ mod tests {
         let mut b = RecordBuilder::new();
         let (r0, n0) = seen_at(-20.0);
         let (r1, n1) = seen_at(-50.0);
-        assert_eq!(detection_jumped(&mut b, 1, r0, n0), None, "nothing before");
+        let first = detection(&mut b, 1, r0, n0);
         assert_eq!(
-            detection_jumped(&mut b, 2, r1, n1),
-            Some(false),
-            "the gimbal tilted"
+            (first.normal_jump, first.normal_turn_deg),
+            (None, None),
+            "nothing before"
         );
+        let tilted = detection(&mut b, 2, r1, n1);
+        assert_eq!(tilted.normal_jump, Some(false), "the gimbal tilted");
+        assert!(tilted.normal_turn_deg.expect("compared") < 1e-6);
         let flip = UnitQuaternion::from_euler_angles(25f64.to_radians(), 0.0, 0.0) * n1;
-        assert_eq!(
-            detection_jumped(&mut b, 3, r1, flip),
-            Some(true),
-            "the estimate flipped"
-        );
+        let flipped = detection(&mut b, 3, r1, flip);
+        assert_eq!(flipped.normal_jump, Some(true), "the estimate flipped");
+        let turn = flipped.normal_turn_deg.expect("compared");
+        assert!((turn - 25.0).abs() < 1e-9, "{turn}");
+        // Both candidates are the identity here: no angle between them.
+        assert_eq!(flipped.candidates_apart_deg, Some(0.0));
         b.search_restarted();
-        assert_eq!(detection_jumped(&mut b, 4, r0, n0), None, "a new search");
+        assert_eq!(
+            detection(&mut b, 4, r0, n0).normal_jump,
+            None,
+            "a new search"
+        );
     }
 }

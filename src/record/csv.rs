@@ -384,8 +384,10 @@ mod tests {
                     chosen_candidate: if detected { Some((i % 2) as u8) } else { None },
                     candidate_wrong: if detected { Some(i % 4 == 1) } else { None },
                     normal_jump: if detected { Some(i % 6 == 2) } else { None },
+                    normal_turn_deg: some(if i % 6 == 2 { 31.5 } else { 0.25 }),
                     reprojection_rms_px: some(0.42),
                     other_rms_px: some(3.1),
+                    candidates_apart_deg: some(12.5),
                     cmd_forward_mps: 0.3 * t.cos(),
                     cmd_right_mps: -0.05,
                     cmd_up_mps: 0.0,
@@ -421,7 +423,7 @@ mod tests {
     #[test]
     fn columns_are_the_field_names() {
         let cols = columns();
-        assert_eq!(cols.len(), 37);
+        assert_eq!(cols.len(), 39);
         assert_eq!(cols[0], "time_s");
         assert_eq!(cols[3], "phase");
         assert_eq!(cols[cols.len() - 1], "latency_s");
@@ -646,7 +648,7 @@ mod tests {
                 proptest::sample::select(Phase::ALL.to_vec()),
             ),
             (any::<bool>(), any::<u32>(), any::<Option<u8>>()),
-            proptest::collection::vec(proptest::option::of(number()), 21),
+            proptest::collection::vec(proptest::option::of(number()), 23),
             proptest::collection::vec(number(), 9),
             proptest::collection::vec(any::<Option<bool>>(), 3),
         )
@@ -677,8 +679,10 @@ mod tests {
                     chosen_candidate: chosen,
                     candidate_wrong: b[1],
                     normal_jump: b[2],
+                    normal_turn_deg: o[21],
                     reprojection_rms_px: o[16],
                     other_rms_px: o[17],
+                    candidates_apart_deg: o[22],
                     cmd_forward_mps: f[1],
                     cmd_right_mps: f[2],
                     cmd_up_mps: f[3],

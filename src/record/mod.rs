@@ -98,10 +98,16 @@ pub struct FrameRecord {
     /// where the vehicle reports the camera attitude, so the gimbal's own tilt does not count).
     /// The runner leaves it `None` on the first detection of a run, which has no previous one.
     pub normal_jump: Option<bool>,
+    /// How far the chosen pad normal turned since the previous detection, in the same frame as
+    /// `normal_jump` (deg); `None` where that is.
+    pub normal_turn_deg: Option<f64>,
     /// RMS reprojection error of the chosen candidate (px).
     pub reprojection_rms_px: Option<f64>,
     /// RMS reprojection error of the other candidate (px).
     pub other_rms_px: Option<f64>,
+    /// The angle between the two candidates' pad normals (deg): a flip between them turns the
+    /// normal by this much, so where it is below the 20 deg threshold a flip is no jump.
+    pub candidates_apart_deg: Option<f64>,
     /// Commanded forward velocity sent on this tick, body frame (m/s).
     pub cmd_forward_mps: f64,
     /// Commanded rightward velocity, body frame (m/s).

@@ -927,8 +927,10 @@ mod tests {
                     chosen_candidate: det(if jump { 1.0 } else { 0.0 }).map(|c| c as u8),
                     candidate_wrong: detected.then_some(jump),
                     normal_jump: detected.then_some(jump),
+                    normal_turn_deg: det(if jump { 40.0 } else { 0.5 }),
                     reprojection_rms_px: det(0.4),
                     other_rms_px: det(1.3),
+                    candidates_apart_deg: det(40.0),
                     cmd_forward_mps: if phase == Phase::Approach {
                         0.5 * north
                     } else {
