@@ -153,7 +153,7 @@ impl RecordBuilder {
         let normal = Compared::of(f.level_from_cam.as_ref(), &e.normal_cam);
         let turn = self.last_normal.and_then(|n| n.turn_to(&normal));
         rec.normal_turn_deg = turn.map(f64::to_degrees);
-        rec.normal_jump = turn.map(|a| a > DISCONTINUITY_RAD);
+        rec.normal_jump = turn.map(is_discontinuity);
         self.last_normal = Some(normal);
         rec.candidate_wrong = f.truth.map(|t| {
             candidate_is_wrong(&normals[0], &normals[1], &(t.cam_from_pad * Vector3::z()))
@@ -197,8 +197,13 @@ impl Compared {
     /// Whether `next` turned beyond the threshold (`None` as for `turn_to`).
     #[cfg(test)]
     fn jumped_to(&self, next: &Compared) -> Option<bool> {
-        self.turn_to(next).map(|a| a > DISCONTINUITY_RAD)
+        self.turn_to(next).map(is_discontinuity)
     }
+}
+
+/// A turn of the pad normal between two detections that counts as a discontinuity.
+fn is_discontinuity(turn_rad: f64) -> bool {
+    turn_rad > DISCONTINUITY_RAD
 }
 
 #[cfg(test)]
