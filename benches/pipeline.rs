@@ -1,15 +1,16 @@
 //! The `paper` image pipeline's stages on one frame, one thread: the render with the camera's
 //! effects, the preview's scaling, libwebp's quality-10 encode (method 3, Android's settings),
-//! and the board's decode, with the `image` crate's decoder (the one used before) beside it.
+//! and the board's decode. Beside the encode, the app's own path (an RGB bitmap that libwebp
+//! converts, the same bytes); beside the decode, the `image` crate's decoder (the one used before).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use fiducial_lander::camera::webp::GreyDecoder;
 use fiducial_lander::camera::CameraModel;
 use fiducial_lander::fiducial::Kind;
 use fiducial_lander::pad::{Pad, PadConfig, PadPlacement};
+use fiducial_lander::sim::app_webp::encode_grey;
 use fiducial_lander::sim::pipeline::{
-    encode_grey, scale_bilinear, scale_bilinear_into, DJI_PREVIEW_SIZE, DJI_WEBP_QUALITY,
-    OPTICS_BLUR_SIGMA_PX,
+    scale_bilinear, scale_bilinear_into, DJI_PREVIEW_SIZE, DJI_WEBP_QUALITY, OPTICS_BLUR_SIGMA_PX,
 };
 use fiducial_lander::sim::render::{look_at, FrameEffects, RenderOptions, Renderer, View};
 use image::GrayImage;
@@ -53,11 +54,24 @@ fn stages(c: &mut Criterion) {
         b.iter(|| scale_bilinear_into(&rendered, DJI_PREVIEW_SIZE, &mut scaled))
     });
     let scaled = scale_bilinear(&rendered, w, h);
-    let mut rgb = Vec::new();
     c.bench_function("pipeline/webp-encode/1000x750/q10-m3", |b| {
-        b.iter(|| encode_grey(&scaled, DJI_WEBP_QUALITY, &mut rgb).expect("encodes"))
+        b.iter(|| encode_grey(&scaled, DJI_WEBP_QUALITY).expect("encodes"))
     });
-    let bytes = encode_grey(&scaled, DJI_WEBP_QUALITY, &mut rgb).expect("encodes");
+    let mut rgb = Vec::new();
+    c.bench_function("pipeline/webp-encode/1000x750/q10-m3/rgb-import", |b| {
+        b.iter(|| {
+            rgb.clear();
+            rgb.extend(scaled.as_raw().iter().flat_map(|&g| [g; 3]));
+            let mut config = webp::WebPConfig::new().expect("libwebp's defaults");
+            config.quality = DJI_WEBP_QUALITY;
+            config.method = 3;
+            webp::Encoder::from_rgb(&rgb, w, h)
+                .encode_advanced(&config)
+                .expect("encodes")
+                .len()
+        })
+    });
+    let bytes = encode_grey(&scaled, DJI_WEBP_QUALITY).expect("encodes");
     let mut decoder = GreyDecoder::default();
     let mut out = GrayImage::new(w, h);
     c.bench_function("pipeline/webp-decode/1000x750/libwebp", |b| {

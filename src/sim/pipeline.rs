@@ -17,6 +17,7 @@ use nalgebra::{Isometry3, Point3};
 use crate::camera::webp::{GreyDecoder, WebpError};
 use crate::camera::CameraModel;
 use crate::pad::PadPlacement;
+use crate::sim::app_webp::encode_grey;
 use crate::sim::ground::GROUND_MEAN_REFLECTANCE;
 use crate::sim::link::LatencyProfile;
 use crate::sim::render::{FrameEffects, Shadow};
@@ -195,8 +196,6 @@ pub struct Pipeline {
     last_capture_s: Option<f64>,
     /// The scaled frame before compression, sized once.
     scaled: GrayImage,
-    /// libwebp's RGB input, sized once.
-    rgb: Vec<u8>,
     decoder: GreyDecoder,
 }
 
@@ -224,7 +223,6 @@ impl Pipeline {
             gain,
             last_capture_s: None,
             scaled: GrayImage::new(0, 0),
-            rgb: Vec::new(),
             decoder: GreyDecoder::default(),
         }
     }
@@ -298,7 +296,7 @@ impl Pipeline {
             scale_bilinear_into(rendered, size, &mut self.scaled);
             &self.scaled
         };
-        let bytes = encode_grey(scaled, quality, &mut self.rgb).map_err(PipelineError::Encode)?;
+        let bytes = encode_grey(scaled, quality).map_err(PipelineError::Encode)?;
         Ok(self.decoder.decode_into(&bytes, out)?)
     }
 }
@@ -359,31 +357,6 @@ fn drone_shadow(p: &ShadowParams, drone_enu_m: [f64; 3]) -> Shadow {
         penumbra_m: 2.0 * spread,
         darkness: p.darkness * covered,
     }
-}
-
-/// libwebp's effort for lossy encoding as Android's `Bitmap.compress` sets it: Skia's WebP
-/// encoder takes the default preset at the quality and method 3 ("Chrome's defaults").
-const SKIA_WEBP_METHOD: i32 = 3;
-
-/// The app's frame: the grey preview as RGB with R = G = B (the app's bitmap), lossy WebP at
-/// `quality` by libwebp with Android's settings. `rgb` is scratch, sized once.
-///
-/// # Errors
-/// libwebp's refusal, in words.
-pub fn encode_grey(image: &GrayImage, quality: f32, rgb: &mut Vec<u8>) -> Result<Vec<u8>, String> {
-    // Sized once and overwritten: an iterator chain here costs ~100 ms a frame in a debug build.
-    rgb.resize(image.as_raw().len() * 3, 0);
-    for (px, &g) in rgb.chunks_exact_mut(3).zip(image.as_raw()) {
-        px.fill(g);
-    }
-    let mut config =
-        webp::WebPConfig::new().map_err(|()| "libwebp refused its default configuration")?;
-    config.quality = quality;
-    config.method = SKIA_WEBP_METHOD;
-    webp::Encoder::from_rgb(rgb, image.width(), image.height())
-        .encode_advanced(&config)
-        .map(|webp| webp.to_vec())
-        .map_err(|e| format!("{e:?}"))
 }
 
 /// `src` scaled to `w` x `h` by bilinear sampling at pixel centres, edges clamped: how the

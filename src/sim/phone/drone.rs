@@ -157,14 +157,13 @@ impl Worker {
         let _ = built.send(Ok(()));
         let mut camera = sim.frame_source();
         let mut telemetry = Vec::with_capacity(64);
-        let mut rgb = Vec::new();
         while !self.stop.load(Ordering::Relaxed) {
             self.apply_orders(&sim);
             let wall_s = self.setup.start.elapsed().as_secs_f64();
             let sim_s = sim.now().as_secs_f64();
             let target = wall_s.min(sim_s + MAX_STEP_S);
             match camera.next_frame(Timestamp::from_secs_f64(target)) {
-                Ok(FramePoll::Frame(frame)) => self.on_frame(&mut camera, frame, &mut rgb),
+                Ok(FramePoll::Frame(frame)) => self.on_frame(&mut camera, frame),
                 Ok(FramePoll::NotYet) => {}
                 Ok(FramePoll::Ended) => return self.end(end_reason(&sim, &self.setup)),
                 Err(e) => return self.end(format!("simulated camera: {e}")),
@@ -198,7 +197,7 @@ impl Worker {
     }
 
     /// A preview frame becomes the pending image unless one is still waiting (§2.3).
-    fn on_frame(&self, camera: &mut SimCamera, frame: Frame, rgb: &mut Vec<u8>) {
+    fn on_frame(&self, camera: &mut SimCamera, frame: Frame) {
         let now_s = self.setup.start.elapsed().as_secs_f64();
         let frozen = self
             .setup
@@ -206,7 +205,7 @@ impl Worker {
             .freeze_frames_after_s
             .is_some_and(|t| now_s >= t);
         if !frozen && lock_slot(&self.pending).is_none() {
-            let payload = encode_grey(&frame.image, self.setup.webp_quality, rgb);
+            let payload = encode_grey(&frame.image, self.setup.webp_quality);
             *lock_slot(&self.pending) = Some(payload);
         }
         camera.recycle(frame);
@@ -242,10 +241,10 @@ fn end_reason(sim: &Sim, setup: &DroneSetup) -> String {
     }
 }
 
-/// The app's frame ([`crate::sim::pipeline::encode_grey`]). An encoder failure gives the empty
+/// The app's frame ([`crate::sim::app_webp::encode_grey`]). An encoder failure gives the empty
 /// payload, as the app sends when it cannot encode (§2.2 rule 1).
-pub fn encode_grey(image: &image::GrayImage, quality: f32, rgb: &mut Vec<u8>) -> Vec<u8> {
-    crate::sim::pipeline::encode_grey(image, quality, rgb).unwrap_or_else(|e| {
+pub fn encode_grey(image: &image::GrayImage, quality: f32) -> Vec<u8> {
+    crate::sim::app_webp::encode_grey(image, quality).unwrap_or_else(|e| {
         warn!(error = %e, "phone double: WebP encoding failed; sending an empty frame");
         Vec::new()
     })
