@@ -8,7 +8,7 @@ use fiducial_lander::camera::webp::GreyDecoder;
 use fiducial_lander::camera::CameraModel;
 use fiducial_lander::fiducial::Kind;
 use fiducial_lander::pad::{Pad, PadConfig, PadPlacement};
-use fiducial_lander::sim::app_webp::encode_grey;
+use fiducial_lander::sim::app_webp::{encode_grey, SKIA_WEBP_METHOD};
 use fiducial_lander::sim::pipeline::{
     scale_bilinear, scale_bilinear_into, DJI_PREVIEW_SIZE, DJI_WEBP_QUALITY, OPTICS_BLUR_SIGMA_PX,
 };
@@ -64,7 +64,7 @@ fn stages(c: &mut Criterion) {
             rgb.extend(scaled.as_raw().iter().flat_map(|&g| [g; 3]));
             let mut config = webp::WebPConfig::new().expect("libwebp's defaults");
             config.quality = DJI_WEBP_QUALITY;
-            config.method = 3;
+            config.method = SKIA_WEBP_METHOD;
             webp::Encoder::from_rgb(&rgb, w, h)
                 .encode_advanced(&config)
                 .expect("encodes")

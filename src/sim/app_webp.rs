@@ -9,14 +9,12 @@
 //! already in YUV, with the same numbers, which skips the RGB buffer and libwebp's conversion
 //! pass. A test holds the bytes equal to the RGB path's.
 
-use std::sync::OnceLock;
-
 use image::GrayImage;
 use libwebp_sys as ffi;
 
 /// libwebp's effort for lossy encoding as Android's `Bitmap.compress` sets it: Skia's WebP
 /// encoder takes the default preset at the quality and method 3 ("Chrome's defaults").
-const SKIA_WEBP_METHOD: i32 = 3;
+pub const SKIA_WEBP_METHOD: i32 = 3;
 
 /// The app's frame: `image` as lossy WebP at `quality`, the bytes libwebp makes from the app's
 /// RGB bitmap of it (R = G = B) with Android's settings.
@@ -36,23 +34,27 @@ pub fn encode_grey(image: &GrayImage, quality: f32) -> Result<Vec<u8>, String> {
     // and filled, and its writer appends to `writer`, which outlives the call.
     let ok = unsafe { ffi::WebPEncode(&config, &mut picture.0) };
     if ok == 0 {
-        return Err(format!("{:?}", picture.0.error_code));
+        return Err(format!(
+            "libwebp could not encode: {:?}",
+            picture.0.error_code
+        ));
     }
     Ok(writer.bytes().to_vec())
 }
 
 /// libwebp's luma of the grey g (R = G = B = g): `VP8RGBToY` of its `dsp/yuv.h`, BT.601 video
 /// range in 16-bit fixed point, rounded. Its chroma for grey is 128.
-fn luma_of_grey() -> &'static [u8; 256] {
-    static TABLE: OnceLock<[u8; 256]> = OnceLock::new();
-    TABLE.get_or_init(|| {
-        const FIX: u32 = 16;
-        std::array::from_fn(|g| {
-            let luma = (16839 + 33059 + 6420) * g as u32;
-            ((luma + (1 << (FIX - 1)) + (16 << FIX)) >> FIX) as u8
-        })
-    })
-}
+const LUMA_OF_GREY: [u8; 256] = {
+    const FIX: u32 = 16;
+    let mut table = [0u8; 256];
+    let mut g = 0;
+    while g < 256 {
+        let luma = (16839 + 33059 + 6420) * g as u32;
+        table[g] = ((luma + (1 << (FIX - 1)) + (16 << FIX)) >> FIX) as u8;
+        g += 1;
+    }
+    table
+};
 
 /// A libwebp picture in YUV 4:2:0, freed on drop.
 struct Picture(ffi::WebPPicture);
@@ -71,13 +73,12 @@ impl Picture {
             return Err(format!("libwebp could not allocate a {w}x{h} picture"));
         }
         let picture = Picture(p);
-        let luma = luma_of_grey();
         let (y_stride, uv_stride) = (p.y_stride as usize, p.uv_stride as usize);
         for (row, src) in image.as_raw().chunks_exact(w.max(1)).enumerate() {
             // SAFETY: the allocation holds `h` rows of `y_stride >= w` bytes.
             let dst = unsafe { std::slice::from_raw_parts_mut(p.y.add(row * y_stride), w) };
             for (d, &g) in dst.iter_mut().zip(src) {
-                *d = luma[g as usize];
+                *d = LUMA_OF_GREY[g as usize];
             }
         }
         let uv_len = uv_stride * h.div_ceil(2);
@@ -202,7 +203,7 @@ mod tests {
 
     #[test]
     fn the_luma_is_video_range() {
-        let t = luma_of_grey();
+        let t = &LUMA_OF_GREY;
         assert_eq!((t[0], t[255]), (16, 235));
         assert!(t.windows(2).all(|p| p[0] <= p[1]));
     }
