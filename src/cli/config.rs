@@ -226,6 +226,11 @@ mod tests {
                 "[control]\nsearch_yaw_rate_dps = nan\n",
                 "search_yaw_rate_dps = NaN",
             ),
+            (
+                "[control]\ncamera_forward_m = 40\n",
+                "control.camera_forward_m = 40, expected a number from -1 to 1 m",
+            ),
+            ("[control]\ncamera_right_m = nan\n", "camera_right_m = NaN"),
         ] {
             let e = refusal(text);
             assert!(e.contains(want), "{text}: {e}");

@@ -200,11 +200,11 @@ impl PhaseController {
                 cmd = self.track_command(pad, input.state);
                 // Integrating the approach's large, shrinking error would overshoot the pad:
                 // only the hold region (where yaw_align and descent stay) counts as drift.
-                let holding = pad.target_level_m.xy().norm() < 2.0 * cfg.alignment_radius_m;
+                let holding = self.aim_level_m(pad).xy().norm() < 2.0 * cfg.alignment_radius_m;
                 let saturated = !holding || planar_saturated(&cmd, &cfg.limits);
                 let gains = (cfg.drift_gain_per_s2, cfg.drift_bound_mps);
                 let heading = input.state.heading_rad;
-                (self.drift).update(now, &pad.target_level_m, heading, saturated, gains);
+                (self.drift).update(now, &self.aim_level_m(pad), heading, saturated, gains);
                 self.advance_tracking(now, pad);
                 if self.phase == Phase::LandingCommit {
                     action = Some(Action::CommitLanding);
@@ -227,8 +227,9 @@ impl PhaseController {
 
     fn advance_tracking(&mut self, now: Timestamp, pad: &TrackedPad) {
         let cfg = self.config;
-        let planar = pad.target_level_m.xy().norm();
-        let height_above_pad = -pad.target_level_m.z;
+        let aim = self.aim_level_m(pad);
+        let planar = aim.xy().norm();
+        let height_above_pad = -aim.z;
         match self.phase {
             Phase::Approach => {
                 let near = phase::within_radius(planar, cfg.alignment_radius_m);
@@ -264,6 +265,14 @@ impl PhaseController {
             }
             _ => {}
         }
+    }
+
+    /// The pad from the point that is to land on its centre, in the level frame: the airframe's
+    /// centre when the camera's offset from it is configured, else the camera (whose target it
+    /// is). The height stays the camera's, as every commit height is.
+    fn aim_level_m(&self, pad: &TrackedPad) -> Vector3<f64> {
+        let cfg = self.config;
+        pad.target_level_m + Vector3::new(cfg.camera_right_m, cfg.camera_forward_m, 0.0)
     }
 
     /// The yaw error to correct, reduced by the pad's symmetry.
@@ -306,7 +315,7 @@ impl PhaseController {
 
     fn track_command(&self, pad: &TrackedPad, state: &VehicleState) -> Command {
         let cfg = self.config;
-        let t = pad.target_level_m;
+        let t = self.aim_level_m(pad);
         let planar = t.xy().norm();
         let mut cmd = Command::NEUTRAL;
         if planar > cfg.deadzone_radius_m {
@@ -327,7 +336,9 @@ impl PhaseController {
         };
         cmd.gimbal_tilt_rate_dps = match state.gimbal_tilt_rad {
             Some(tilt) => {
-                let want = gimbal_tilt_towards(&t).clamp(cfg.gimbal_min_deg, cfg.gimbal_max_deg);
+                // The gimbal points the camera, so at the pad as the camera sees it.
+                let want = gimbal_tilt_towards(&pad.target_level_m)
+                    .clamp(cfg.gimbal_min_deg, cfg.gimbal_max_deg);
                 cfg.tilt_gain_per_s * (want - tilt.to_degrees())
             }
             None => -cfg.tilt_gain_dps_per_v * pad.v,
@@ -610,6 +621,45 @@ mod tests {
         let commit = descent_step(&mut c, 0.5, 0.02, 0.4);
         assert_eq!(commit.phase, Phase::LandingCommit);
         assert_eq!(commit.action, Some(Action::CommitLanding));
+    }
+
+    #[test]
+    fn with_the_camera_offset_set_the_airframe_centre_is_brought_over_the_pad() {
+        let step = |cfg: ControlConfig, forward_of_camera_m: f64| {
+            let mut c = PhaseController::new(cfg);
+            c.started = true;
+            c.phase = Phase::Descent;
+            let s = state(FlightStatus::Flying, 0.4, -80.0);
+            let p = pad(Vector3::new(0.0, forward_of_camera_m, -0.4), 0.0, 0.0);
+            let now = Timestamp::from_secs_f64(0.0);
+            c.step(&ControlInput {
+                now,
+                state: &s,
+                pad: Some(&p),
+                newest_capture: now,
+                detected: true,
+            })
+        };
+        let paper = ControlConfig::default();
+        assert_eq!(
+            step(paper, 0.0).phase,
+            Phase::LandingCommit,
+            "the camera over it"
+        );
+        let offset = ControlConfig {
+            camera_forward_m: 0.04,
+            ..paper
+        };
+        // The pad under the camera is 4 cm ahead of the centre: no commit, move forward, and
+        // the gimbal still points at the pad as the camera sees it (straight down, at its limit).
+        let under_camera = step(offset, 0.0);
+        assert_eq!(under_camera.phase, Phase::Descent);
+        assert!((under_camera.command.forward_mps - 0.5 * 0.04).abs() < 1e-9);
+        assert!(under_camera.command.gimbal_tilt_rate_dps < 0.0);
+        // The pad 4 cm behind the camera is under the centre: committed.
+        let under_centre = step(offset, -0.04);
+        assert_eq!(under_centre.phase, Phase::LandingCommit);
+        assert_eq!(under_centre.action, Some(Action::CommitLanding));
     }
 
     #[test]

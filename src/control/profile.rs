@@ -139,6 +139,13 @@ pub struct ControlConfig {
     pub re_search_after_s: f64,
     /// A loss below this height climbs back to the takeoff height before searching, metres.
     pub min_search_height_m: f64,
+    /// The camera's position ahead of the airframe's centre, metres (the DJI Spark's gimbal:
+    /// 0.04). Non-zero, the controller brings the airframe's centre over the pad instead of the
+    /// camera, which centres the footprint; 0 (the default) is the paper's camera over the pad,
+    /// whose touchdown error is the camera's distance from the centre (method.md §3).
+    pub camera_forward_m: f64,
+    /// The camera's position right of the airframe's centre, metres.
+    pub camera_right_m: f64,
 }
 
 impl Default for ControlConfig {
@@ -171,6 +178,8 @@ impl Default for ControlConfig {
             lost_after_s: 0.5,
             re_search_after_s: 3.0,
             min_search_height_m: 0.8,
+            camera_forward_m: 0.0,
+            camera_right_m: 0.0,
         }
     }
 }
@@ -191,6 +200,9 @@ pub const GIMBAL_RANGE_DEG: Bounds<f64> = Bounds::new(-85.0, 0.0, "deg");
 /// `precision_hover` event); above 10 m the 0.36 m pad spans under 20 px in its 960 px view,
 /// too small to search for.
 pub const TAKEOFF_HEIGHT_M: Bounds<f64> = Bounds::above(0.0, 10.0, "m");
+/// The camera's offset from the airframe's centre, m, along each axis: a metre is larger than a
+/// companion drone's arm, so a larger value is a mistake of units.
+pub const CAMERA_OFFSET_M: Bounds<f64> = Bounds::new(-1.0, 1.0, "m");
 /// Landing-commit height, m: four times the highest per-marker default (0.5 m); from higher the
 /// vehicle's own blind landing is no longer a precision landing.
 pub const COMMIT_HEIGHT_M: Bounds<f64> = Bounds::above(0.0, 2.0, "m");
@@ -226,6 +238,8 @@ impl ControlConfig {
             ("search_tilt_rate_dps", self.search_tilt_rate_dps, tilt),
             ("gimbal_min_deg", self.gimbal_min_deg, GIMBAL_RANGE_DEG),
             ("gimbal_max_deg", self.gimbal_max_deg, GIMBAL_RANGE_DEG),
+            ("camera_forward_m", self.camera_forward_m, CAMERA_OFFSET_M),
+            ("camera_right_m", self.camera_right_m, CAMERA_OFFSET_M),
         ];
         for (name, v, bounds) in bounded {
             bounds.check(name, v)?;
