@@ -563,9 +563,14 @@ mod tests {
 
     /// One descent step at a planar error of `east_m` and `height_m` above the pad.
     fn descent_step(c: &mut PhaseController, t: f64, east_m: f64, height_m: f64) -> ControlOutput {
+        tracking_step(c, t, Vector3::new(east_m, 0.0, -height_m))
+    }
+
+    /// One step at time `t` with the pad seen at `target` (level frame) and the gimbal at -80 deg.
+    fn tracking_step(c: &mut PhaseController, t: f64, target: Vector3<f64>) -> ControlOutput {
         let now = Timestamp::from_secs_f64(t);
-        let s = state(FlightStatus::Flying, height_m, -80.0);
-        let p = pad(Vector3::new(east_m, 0.0, -height_m), 0.0, t);
+        let s = state(FlightStatus::Flying, -target.z, -80.0);
+        let p = pad(target, 0.0, t);
         c.step(&ControlInput {
             now,
             state: &s,
@@ -629,16 +634,7 @@ mod tests {
             let mut c = PhaseController::new(cfg);
             c.started = true;
             c.phase = Phase::Descent;
-            let s = state(FlightStatus::Flying, 0.4, -80.0);
-            let p = pad(Vector3::new(0.0, forward_of_camera_m, -0.4), 0.0, 0.0);
-            let now = Timestamp::from_secs_f64(0.0);
-            c.step(&ControlInput {
-                now,
-                state: &s,
-                pad: Some(&p),
-                newest_capture: now,
-                detected: true,
-            })
+            tracking_step(&mut c, 0.0, Vector3::new(0.0, forward_of_camera_m, -0.4))
         };
         let paper = ControlConfig::default();
         assert_eq!(
