@@ -197,15 +197,16 @@ impl PhaseController {
             Phase::Approach | Phase::YawAlign | Phase::Descent => {
                 self.lost_since = None;
                 let pad = input.pad.expect("not lost implies tracked");
-                cmd = self.track_command(pad, input.state);
+                let aim = self.aim_level_m(pad);
+                cmd = self.track_command(pad, &aim, input.state);
                 // Integrating the approach's large, shrinking error would overshoot the pad:
                 // only the hold region (where yaw_align and descent stay) counts as drift.
-                let holding = self.aim_level_m(pad).xy().norm() < 2.0 * cfg.alignment_radius_m;
+                let holding = aim.xy().norm() < 2.0 * cfg.alignment_radius_m;
                 let saturated = !holding || planar_saturated(&cmd, &cfg.limits);
                 let gains = (cfg.drift_gain_per_s2, cfg.drift_bound_mps);
                 let heading = input.state.heading_rad;
-                (self.drift).update(now, &self.aim_level_m(pad), heading, saturated, gains);
-                self.advance_tracking(now, pad);
+                (self.drift).update(now, &aim, heading, saturated, gains);
+                self.advance_tracking(now, pad, &aim);
                 if self.phase == Phase::LandingCommit {
                     action = Some(Action::CommitLanding);
                     cmd = Command::NEUTRAL;
@@ -225,9 +226,9 @@ impl PhaseController {
         }
     }
 
-    fn advance_tracking(&mut self, now: Timestamp, pad: &TrackedPad) {
+    /// The phase transitions while tracking, judged at `aim` (`aim_level_m`).
+    fn advance_tracking(&mut self, now: Timestamp, pad: &TrackedPad, aim: &Vector3<f64>) {
         let cfg = self.config;
-        let aim = self.aim_level_m(pad);
         let planar = aim.xy().norm();
         let height_above_pad = -aim.z;
         match self.phase {
@@ -313,9 +314,10 @@ impl PhaseController {
         }
     }
 
-    fn track_command(&self, pad: &TrackedPad, state: &VehicleState) -> Command {
+    /// The tracking command that brings `aim` (`aim_level_m`) to zero.
+    fn track_command(&self, pad: &TrackedPad, aim: &Vector3<f64>, state: &VehicleState) -> Command {
         let cfg = self.config;
-        let t = self.aim_level_m(pad);
+        let t = *aim;
         let planar = t.xy().norm();
         let mut cmd = Command::NEUTRAL;
         if planar > cfg.deadzone_radius_m {
