@@ -318,6 +318,11 @@ fn mavlink_options(
             config: settings.mavlink,
             tlog: args.tlog.clone(),
             simulator_only: args.camera == Some(CameraSpec::Synthetic),
+            camera_body_frd_m: [
+                settings.control.camera_forward_m,
+                settings.control.camera_right_m,
+                0.0,
+            ],
         })),
         (_, Some(_)) => Err(usage("--connect is for --backend mavlink")),
         (_, None) if args.tlog.is_some() => Err(usage(

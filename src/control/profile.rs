@@ -142,7 +142,8 @@ pub struct ControlConfig {
     /// The camera's position ahead of the airframe's centre, metres (the DJI Spark's gimbal:
     /// 0.04). Non-zero, the controller brings the airframe's centre over the pad instead of the
     /// camera, which centres the footprint; 0 (the default) is the paper's camera over the pad,
-    /// whose touchdown error is the camera's distance from the centre (method.md §3).
+    /// whose touchdown error is the camera's distance from the centre (method.md §3). The
+    /// MAVLink backend adds it to PX4's LANDING_TARGET too (mavlink.md §8.4).
     pub camera_forward_m: f64,
     /// The camera's position right of the airframe's centre, metres.
     pub camera_right_m: f64,

@@ -152,6 +152,24 @@ fn a_refused_arm_is_an_error_with_the_autopilots_reason() {
 }
 
 #[test]
+fn a_camera_position_unlike_plnd_cam_pos_is_warned_before_the_flight() {
+    // The refused arm ends the run right after the parameter check, where the warning comes.
+    let config = bridge_config(
+        "cam-pos",
+        "[mavlink]\nready_timeout_s = 5.0\n[control]\ncamera_forward_m = 0.04\n",
+    );
+    let f = fly("cam-pos", &["--refuse-arm", "--bridge-config", &config]);
+    let s = &f.summary;
+    assert_eq!(s["bridge_exit_code"], 3, "{s}\n{}", f.stderr);
+    let bridge_log = std::fs::read_to_string(f.dir.join("bridge.stderr.log")).unwrap_or_default();
+    assert!(
+        bridge_log.contains("PLND_CAM_POS_X/Y are 0.000, 0.000 m")
+            && bridge_log.contains("are 0.040, 0.000 m"),
+        "{bridge_log}"
+    );
+}
+
+#[test]
 fn a_hung_camera_zeroes_the_velocity_within_0_3_s() {
     let f = fly("hang", &["--hang-camera-after", "9"]);
     let s = &f.summary;

@@ -148,15 +148,20 @@ pub fn ardupilot_target(p_body: &Vector3<f64>) -> Option<TargetFields> {
 }
 
 /// The pad's absolute position in the local NED frame for PX4 (MAV_FRAME_LOCAL_NED): the
-/// vehicle's position plus the body vector turned by the vehicle's attitude (rad).
+/// vehicle's position plus the pad from its centre, turned by the vehicle's attitude (rad). The
+/// pad from the centre is `p_body`, the pad from the camera (body FRD), plus `camera_body`, the
+/// camera's place on the airframe (§8.4): PX4 steers its own position, the centre's, to this
+/// point and applies no offset of its own.
 pub fn px4_target_ned(
     vehicle_ned_m: &Vector3<f64>,
+    camera_body_m: &Vector3<f64>,
     p_body: &Vector3<f64>,
     roll_rad: f64,
     pitch_rad: f64,
     yaw_rad: f64,
 ) -> Vector3<f64> {
-    vehicle_ned_m + Rotation3::from_euler_angles(roll_rad, pitch_rad, yaw_rad) * p_body
+    vehicle_ned_m
+        + Rotation3::from_euler_angles(roll_rad, pitch_rad, yaw_rad) * (camera_body_m + p_body)
 }
 
 #[cfg(test)]
@@ -266,13 +271,31 @@ mod tests {
     #[test]
     fn px4_gets_the_absolute_position() {
         // Facing east (yaw 90 deg), a pad 1 m ahead and 2 m below is 1 m east of the vehicle.
+        let vehicle = Vector3::new(10.0, 20.0, -2.0);
         let p = px4_target_ned(
-            &Vector3::new(10.0, 20.0, -2.0),
+            &vehicle,
+            &Vector3::zeros(),
             &Vector3::new(1.0, 0.0, 2.0),
             0.0,
             0.0,
             FRAC_PI_2,
         );
         assert!((p - Vector3::new(10.0, 21.0, 0.0)).norm() < 1e-9, "{p}");
+        // A camera 0.04 m ahead of the centre and 0.05 m below it sees that pad 0.96 m ahead and
+        // 1.95 m below. Nose 10 deg down, its body vector is that level one turned by the pitch.
+        let pitch = (-10f64).to_radians();
+        let body_from_level = Rotation3::from_euler_angles(0.0, pitch, 0.0).inverse();
+        let camera = Vector3::new(0.04, 0.0, 0.05);
+        let seen = body_from_level * Vector3::new(1.0, 0.0, 2.0) - camera;
+        let p = px4_target_ned(&vehicle, &camera, &seen, 0.0, pitch, FRAC_PI_2);
+        assert!((p - Vector3::new(10.0, 21.0, 0.0)).norm() < 1e-9, "{p}");
+        // Without the offset, PX4 would put the pad where the camera is over it instead.
+        let p = px4_target_ned(&vehicle, &Vector3::zeros(), &seen, 0.0, pitch, FRAC_PI_2);
+        let level_offset = Rotation3::from_euler_angles(0.0, pitch, FRAC_PI_2) * camera;
+        assert!(
+            (p - Vector3::new(10.0, 21.0, 0.0) + level_offset).norm() < 1e-9,
+            "{p}"
+        );
+        assert!((level_offset.y - (0.04 * pitch.cos() + 0.05 * pitch.sin())).abs() < 1e-9);
     }
 }

@@ -27,7 +27,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use nalgebra::UnitQuaternion;
+use nalgebra::{UnitQuaternion, Vector3};
 use tokio::sync::{broadcast, mpsc, oneshot};
 use tracing::{info, warn};
 
@@ -59,6 +59,11 @@ pub struct MavlinkOptions {
     /// Refuse an autopilot that is not a simulator (the synthetic camera's pad exists only in
     /// the renderer: a real vehicle would fly towards nothing).
     pub simulator_only: bool,
+    /// Where the camera sits on the airframe, from its centre, body FRD, metres (`[control]`
+    /// `camera_forward_m` and `camera_right_m`, 0 down). PX4's LANDING_TARGET adds it
+    /// (mavlink.md §8.4); on ArduPilot `PLND_CAM_POS_X/Y` do, and the start warns when they
+    /// differ from it.
+    pub camera_body_frd_m: [f64; 3],
 }
 
 /// An autopilot over MAVLink.
@@ -156,7 +161,9 @@ async fn open(
             )
         })?
         .map_err(|e| format!("cannot open the MAVLink link: {e}"))?;
-    let shared = Arc::new(Mutex::new(Shared::new(options.autopilot, clock)));
+    let mut state = Shared::new(options.autopilot, clock);
+    state.camera_body_frd_m = Vector3::from(options.camera_body_frd_m);
+    let shared = Arc::new(Mutex::new(state));
     let (replies, _) = broadcast::channel(256);
     let (found_tx, found_rx) = oneshot::channel();
     tokio::spawn(tasks::read_loop(
@@ -271,7 +278,8 @@ impl Vehicle for MavlinkVehicle {
             Autopilot::Ardupilot => convert::ardupilot_target(&p_body)
                 .map(|fields| wire::landing_target_ardupilot(capture_us, &fields)),
             Autopilot::Px4 => (p_body.z > convert::MIN_TARGET_DEPTH_M).then(|| {
-                let ned = convert::px4_target_ned(&m.ned_m, &p_body, roll, pitch, yaw);
+                let camera = &s.camera_body_frd_m;
+                let ned = convert::px4_target_ned(&m.ned_m, camera, &p_body, roll, pitch, yaw);
                 wire::landing_target_px4(capture_us, [ned.x as f32, ned.y as f32, ned.z as f32])
             }),
         };

@@ -6,6 +6,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::ardupilotmega::{self as dialect, MavCmd, MavMessage, MavResult};
+use nalgebra::Vector3;
 use tokio::sync::{broadcast, mpsc};
 use tokio::time::{sleep, timeout};
 use tracing::{info, warn};
@@ -394,11 +395,7 @@ async fn check_params(ctx: &Ctx) -> Result<(), String> {
         }
     }
     if ctx.autopilot == Autopilot::Ardupilot {
-        match ctx.read_param("GUID_TIMEOUT").await {
-            Some(t) if t > 1.5 => warn!(seconds = t, "GUID_TIMEOUT is long: a dead link keeps the vehicle moving that long (firmware-params sets 1.0)"),
-            None => warn!("GUID_TIMEOUT not found: this firmware stops after a fixed 3 s without setpoints"),
-            _ => {}
-        }
+        advise_ardupilot(ctx).await;
     }
     if wrong.is_empty() {
         Ok(())
@@ -412,6 +409,41 @@ async fn check_params(ctx: &Ctx) -> Result<(), String> {
             wrong.join("; ")
         ))
     }
+}
+
+/// ArduPilot parameters that work but not as well as they could: warnings, not refusals.
+async fn advise_ardupilot(ctx: &Ctx) {
+    match ctx.read_param("GUID_TIMEOUT").await {
+        Some(t) if t > 1.5 => warn!(seconds = t, "GUID_TIMEOUT is long: a dead link keeps the vehicle moving that long (firmware-params sets 1.0)"),
+        None => warn!("GUID_TIMEOUT not found: this firmware stops after a fixed 3 s without setpoints"),
+        _ => {}
+    }
+    let x = ctx.read_param("PLND_CAM_POS_X").await;
+    let y = ctx.read_param("PLND_CAM_POS_Y").await;
+    if let (Some(x), Some(y)) = (x, y) {
+        let ours = lock(&ctx.shared).camera_body_frd_m;
+        if let Some(m) = camera_offset_mismatch([x, y], &ours) {
+            warn!("{m}");
+        }
+    }
+}
+
+/// Within this, ArduPilot's camera position and ours agree, metres.
+const CAMERA_OFFSET_TOLERANCE_M: f64 = 0.005;
+
+/// ArduPilot's precision landing adds `PLND_CAM_POS_X/Y` to the target itself (mavlink.md
+/// §8.4), while our descent before the commit brings the point `[control]` names over the pad.
+/// When the two differ, the landing after the commit moves to another point: the warning.
+fn camera_offset_mismatch(plnd_xy_m: [f64; 2], ours: &Vector3<f64>) -> Option<String> {
+    let apart = (plnd_xy_m[0] - ours.x).hypot(plnd_xy_m[1] - ours.y);
+    (apart > CAMERA_OFFSET_TOLERANCE_M).then(|| {
+        format!(
+            "PLND_CAM_POS_X/Y are {:.3}, {:.3} m but [control] camera_forward_m, camera_right_m \
+             are {:.3}, {:.3} m: the precision landing after the commit centres a point {apart:.3} m \
+             from the one the descent centred (set both alike, docs/backends/mavlink-ardupilot.md)",
+            plnd_xy_m[0], plnd_xy_m[1], ours.x, ours.y
+        )
+    })
 }
 
 async fn wait_ready(ctx: &Ctx) -> Result<(), String> {
@@ -537,4 +569,20 @@ pub async fn commit(ctx: &Ctx) -> Result<(), Refusal> {
         }
     }
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_camera_position_unlike_ours_is_named() {
+        let ours = Vector3::new(0.04, 0.0, 0.0);
+        assert_eq!(camera_offset_mismatch([0.042, 0.001], &ours), None);
+        let m = camera_offset_mismatch([0.0, 0.0], &ours).expect("4 cm apart");
+        assert!(m.contains("PLND_CAM_POS_X/Y are 0.000, 0.000 m"), "{m}");
+        assert!(m.contains("are 0.040, 0.000 m"), "{m}");
+        assert!(m.contains("centres a point 0.040 m from the one"), "{m}");
+        assert!(camera_offset_mismatch([0.04, -0.03], &ours).is_some());
+    }
 }

@@ -7,7 +7,7 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use tracing::warn;
 
 use super::autopilot::{Autopilot, GimbalProtocol, Mode};
@@ -154,6 +154,9 @@ pub struct Shared {
     pub history: VecDeque<Motion>,
     /// The newest camera pose (the synthetic camera renders from it).
     pub pose: Option<CameraPose>,
+    /// The camera's place on the airframe, body FRD, metres: the pose is the camera's, not the
+    /// vehicle's centre's.
+    pub camera_body_frd_m: Vector3<f64>,
     /// Samples skipped as implausible.
     pub implausible: u64,
     /// The LANDING_TARGET stream.
@@ -186,6 +189,7 @@ impl Shared {
             events: Vec::new(),
             history: VecDeque::with_capacity(64),
             pose: None,
+            camera_body_frd_m: Vector3::zeros(),
             implausible: 0,
             targets: TargetStream::default(),
             runner_attached: false,
@@ -281,9 +285,11 @@ impl Shared {
         };
         self.push_history(motion);
         if let Some(q) = level_from_cam {
+            let [roll, pitch, yaw] = motion.rpy;
+            let camera = Rotation3::from_euler_angles(roll, pitch, yaw) * self.camera_body_frd_m;
             self.pose = Some(CameraPose {
                 time: now,
-                position_ned_m: from_home,
+                position_ned_m: from_home + camera,
                 heading_rad: heading,
                 level_from_cam: q,
             });
@@ -443,6 +449,24 @@ mod tests {
         assert!((sample.height_m - 1.5).abs() < 1e-6);
         // NED velocity (north 0.5, down -0.1) is ENU (0, 0.5, 0.1).
         assert!((sample.velocity_enu_mps - Vector3::new(0.0, 0.5, 0.1)).norm() < 1e-6);
+    }
+
+    #[test]
+    fn the_synthetic_cameras_pose_is_the_cameras_place_on_the_airframe() {
+        let mut s = shared();
+        s.camera_body_frd_m = Vector3::new(0.04, 0.0, 0.0);
+        s.tele.gimbal = Some(convert::GimbalAttitude {
+            q: [1.0, 0.0, 0.0, 0.0],
+            yaw_in_earth_frame: false,
+        });
+        s.tele.local = Some(([1.0, 2.0, -1.5], [0.0; 3]));
+        // Facing east: a camera 4 cm ahead is 4 cm east of the vehicle's centre.
+        s.attitude([0.0, 0.0, std::f32::consts::FRAC_PI_2]);
+        let pose = s.pose.expect("a pose");
+        assert!(
+            (pose.position_ned_m - Vector3::new(1.0, 2.04, -1.5)).norm() < 1e-6,
+            "{pose:?}"
+        );
     }
 
     #[test]
