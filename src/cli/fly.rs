@@ -45,8 +45,12 @@ pub struct FlyReport {
     pub landed: bool,
     /// Touched down with the whole footprint on the pad (method.md §3).
     pub on_pad: bool,
-    /// Horizontal distance from the camera to the pad centre at touchdown, metres.
+    /// Horizontal distance from the camera to the pad centre at touchdown, metres (the paper's
+    /// measure).
     pub touchdown_error_m: Option<f64>,
+    /// Horizontal distance from the airframe's centre, the footprint's, to the pad centre at
+    /// touchdown, metres: the camera's error for a camera at the centre (simulator truth).
+    pub airframe_touchdown_error_m: Option<f64>,
     /// Horizontal distance from the camera to the pad centre when the backend's landing began,
     /// metres (simulator truth; `None` elsewhere or without a landing).
     pub commit_error_m: Option<f64>,
@@ -278,6 +282,7 @@ pub fn fly_recorded(
         landed: touchdown.is_some(),
         on_pad: touchdown.is_some_and(|t| t.on_pad),
         touchdown_error_m: touchdown.map(|t| t.error_m),
+        airframe_touchdown_error_m: touchdown.map(|t| t.centre_error_m),
         commit_error_m: commit.map(|c| c.error_m),
         commit_speed_mps: commit.map(|c| c.speed_mps),
         time_to_land_s: touchdown.map(|t| t.time_s),
@@ -431,13 +436,19 @@ pub fn write_log(dir: &Path, records: &[FrameRecord]) -> anyhow::Result<()> {
 
 /// A one-line human summary for stderr.
 pub fn summary_line(r: &FlyReport) -> String {
+    // A camera off the airframe's centre: both errors, or the camera's would mislead.
+    let centre = match (r.touchdown_error_m, r.airframe_touchdown_error_m) {
+        (Some(c), Some(a)) if (c - a).abs() > 0.0005 => {
+            format!(" (the camera; the airframe's centre: {a:.3} m)")
+        }
+        _ => String::new(),
+    };
     match (r.on_pad, r.touchdown_error_m) {
         (true, Some(e)) => format!(
-            "landed on the pad: {:.3} m from its centre after {:.1} s",
-            e,
+            "landed on the pad: {e:.3} m from its centre{centre} after {:.1} s",
             r.time_to_land_s.unwrap_or(0.0)
         ),
-        (false, Some(e)) => format!("landed OFF the pad: {:.3} m from its centre", e),
+        (false, Some(e)) => format!("landed OFF the pad: {e:.3} m from its centre{centre}"),
         _ => match r.stop {
             StopReason::Interrupted(signal) => format!(
                 "interrupted by signal {signal} in {}: neutral outputs sent, the vehicle holds",
@@ -481,6 +492,7 @@ mod tests {
             landed: false,
             on_pad: false,
             touchdown_error_m: None,
+            airframe_touchdown_error_m: None,
             commit_error_m: None,
             commit_speed_mps: None,
             time_to_land_s: None,

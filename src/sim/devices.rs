@@ -74,8 +74,11 @@ pub struct FrameTruth {
 pub struct Touchdown {
     /// When, simulated seconds.
     pub time_s: f64,
-    /// Horizontal distance from the camera to the pad centre, metres.
+    /// Horizontal distance from the camera to the pad centre, metres (the paper's measure).
     pub error_m: f64,
+    /// Horizontal distance from the airframe's centre, the footprint's, to the pad centre,
+    /// metres: the same as `error_m` for a camera at the centre.
+    pub centre_error_m: f64,
     /// The footprint, turned by the drone's yaw, lies entirely inside the pad's outline.
     pub on_pad: bool,
 }
@@ -381,6 +384,7 @@ impl SimState {
 
     fn judge_touchdown(&self) -> Touchdown {
         let cam = self.world.world_from_cam().translation.vector;
+        let centre = self.world.drone.position_m;
         let c = self.placement.centre_en_m;
         let half = self.pad.half_width_m();
         let on_pad = self.world.footprint_corners_en().iter().all(|&[e, n]| {
@@ -389,7 +393,8 @@ impl SimState {
         });
         Touchdown {
             time_s: self.time_s,
-            error_m: ((cam.x - c[0]).powi(2) + (cam.y - c[1]).powi(2)).sqrt(),
+            error_m: (cam.x - c[0]).hypot(cam.y - c[1]),
+            centre_error_m: (centre.x - c[0]).hypot(centre.y - c[1]),
             on_pad,
         }
     }

@@ -68,6 +68,7 @@ fn default_fly_json_lands_on_the_pad_precisely() {
         "landed",
         "on_pad",
         "touchdown_error_m",
+        "airframe_touchdown_error_m",
         "time_to_land_s",
         "phase_durations_s",
         "pad_losses",

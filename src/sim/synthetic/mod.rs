@@ -60,6 +60,9 @@ pub struct CameraPose {
     /// The camera in the autopilot's local NED frame (north, east, down), metres; the ground is
     /// at down = 0 (home).
     pub position_ned_m: Vector3<f64>,
+    /// The vehicle's centre, the footprint's, in the same frame: the camera's position less its
+    /// place on the airframe.
+    pub centre_ned_m: Vector3<f64>,
     /// Heading, radians, 0 = north, + clockwise seen from above.
     pub heading_rad: f64,
     /// The camera's attitude in the heading-turned level frame: optical frame to (east = right,
@@ -71,6 +74,7 @@ impl CameraPose {
     /// True when every number in it is finite (a pose that is not is skipped).
     pub fn is_finite(&self) -> bool {
         self.position_ned_m.iter().all(|v| v.is_finite())
+            && self.centre_ned_m.iter().all(|v| v.is_finite())
             && self.heading_rad.is_finite()
             && self.level_from_cam.coords.iter().all(|c| c.is_finite())
     }
@@ -317,8 +321,9 @@ fn frame_truth(pose: &CameraPose, placement: &PadPlacement) -> FrameTruth {
     }
 }
 
-/// The touchdown at `pose`, as the simulator judges it (method.md §3): the horizontal error
-/// and whether the heading-turned footprint lies inside the outline.
+/// The touchdown at `pose`, as the simulator judges it (method.md §3): the camera's and the
+/// centre's horizontal errors, and whether the heading-turned footprint around the centre lies
+/// inside the outline.
 fn judge_touchdown(
     pose: &CameraPose,
     placement: &PadPlacement,
@@ -327,17 +332,19 @@ fn judge_touchdown(
     time: Timestamp,
 ) -> Touchdown {
     let [cam_e, cam_n] = [pose.position_ned_m.y, pose.position_ned_m.x];
+    let [mid_e, mid_n] = [pose.centre_ned_m.y, pose.centre_ned_m.x];
     let [pad_e, pad_n] = placement.centre_en_m;
     let h = footprint_m / 2.0;
     let on_pad = [(-h, -h), (h, -h), (h, h), (-h, h)].iter().all(|&(r, f)| {
         let w = world_from_level(pose.heading_rad, &Vector3::new(r, f, 0.0));
-        let [x, y] = placement.pad_from_world(cam_e + w.x, cam_n + w.y);
+        let [x, y] = placement.pad_from_world(mid_e + w.x, mid_n + w.y);
         // NaN compares false: a footprint that is not a number is not on the pad.
         x.abs() <= half_width_m && y.abs() <= half_width_m
     });
     Touchdown {
         time_s: time.as_secs_f64(),
         error_m: (cam_e - pad_e).hypot(cam_n - pad_n),
+        centre_error_m: (mid_e - pad_e).hypot(mid_n - pad_n),
         on_pad,
     }
 }

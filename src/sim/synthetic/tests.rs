@@ -44,6 +44,7 @@ fn looking_down(time_s: f64, north_m: f64, east_m: f64, heading_rad: f64) -> Cam
     CameraPose {
         time: Timestamp::from_secs_f64(time_s),
         position_ned_m: Vector3::new(north_m, east_m, -HEIGHT_M),
+        centre_ned_m: Vector3::new(north_m, east_m, -HEIGHT_M),
         heading_rad,
         level_from_cam: level_from_cam_for_tilt(-FRAC_PI_2),
     }
@@ -206,6 +207,7 @@ fn ned_pose_maps_into_the_renderers_enu_world() {
     let pose = CameraPose {
         time: Timestamp::ZERO,
         position_ned_m: Vector3::new(1.0, 2.0, -3.0),
+        centre_ned_m: Vector3::new(1.0, 2.0, -3.0),
         heading_rad: FRAC_PI_2,
         level_from_cam: level_from_cam_for_tilt(0.0),
     };
@@ -396,6 +398,16 @@ fn touchdown_is_judged_from_the_last_pose_when_the_caller_says() {
         Timestamp::ZERO,
     );
     assert!(!far.on_pad);
+    // A camera 0.04 m behind the centre, facing north: a 0.1 m footprint around the camera,
+    // 0.1 m north, would fit; around the centre, 0.14 m north, it does not.
+    let behind = CameraPose {
+        centre_ned_m: Vector3::new(0.14, 0.0, -HEIGHT_M),
+        ..looking_down(0.0, 0.1, 0.0, 0.0)
+    };
+    let pad = pad_at(0.0, 0.0, 0.0).placement();
+    let td = judge_touchdown(&behind, &pad, 0.18, 0.1, Timestamp::ZERO);
+    assert!((td.error_m - 0.1).abs() < 1e-12 && (td.centre_error_m - 0.14).abs() < 1e-12);
+    assert!(!td.on_pad, "{td:?}");
     let nan = judge_touchdown(
         &looking_down(0.0, 0.0, 0.0, 0.0),
         &pad_at(0.0, 0.0, 0.0).placement(),

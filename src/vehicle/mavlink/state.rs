@@ -290,6 +290,7 @@ impl Shared {
             self.pose = Some(CameraPose {
                 time: now,
                 position_ned_m: from_home + camera,
+                centre_ned_m: from_home,
                 heading_rad: heading,
                 level_from_cam: q,
             });
@@ -467,6 +468,7 @@ mod tests {
             (pose.position_ned_m - Vector3::new(1.0, 2.04, -1.5)).norm() < 1e-6,
             "{pose:?}"
         );
+        assert!((pose.centre_ned_m - Vector3::new(1.0, 2.0, -1.5)).norm() < 1e-6);
     }
 
     #[test]
