@@ -231,6 +231,10 @@ mod tests {
                 "control.camera_forward_m = 40, expected a number from -1 to 1 m",
             ),
             ("[control]\ncamera_right_m = nan\n", "camera_right_m = NaN"),
+            (
+                "[control]\ncamera_down_m = -2\n",
+                "control.camera_down_m = -2, expected a number from -1 to 1 m",
+            ),
         ] {
             let e = refusal(text);
             assert!(e.contains(want), "{text}: {e}");

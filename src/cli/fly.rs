@@ -326,7 +326,7 @@ fn mavlink_options(
             camera_body_frd_m: [
                 settings.control.camera_forward_m,
                 settings.control.camera_right_m,
-                0.0,
+                settings.control.camera_down_m,
             ],
         })),
         (_, Some(_)) => Err(usage("--connect is for --backend mavlink")),

@@ -147,6 +147,10 @@ pub struct ControlConfig {
     pub camera_forward_m: f64,
     /// The camera's position right of the airframe's centre, metres.
     pub camera_right_m: f64,
+    /// The camera's position below the airframe's centre, metres. The controller's heights are
+    /// the camera's, so only the vehicle's attitude makes this matter: PX4's LANDING_TARGET adds
+    /// it with the other two (mavlink.md §8.4), as `--camera synthetic` places its camera.
+    pub camera_down_m: f64,
 }
 
 impl Default for ControlConfig {
@@ -181,6 +185,7 @@ impl Default for ControlConfig {
             min_search_height_m: 0.8,
             camera_forward_m: 0.0,
             camera_right_m: 0.0,
+            camera_down_m: 0.0,
         }
     }
 }
@@ -241,6 +246,7 @@ impl ControlConfig {
             ("gimbal_max_deg", self.gimbal_max_deg, GIMBAL_RANGE_DEG),
             ("camera_forward_m", self.camera_forward_m, CAMERA_OFFSET_M),
             ("camera_right_m", self.camera_right_m, CAMERA_OFFSET_M),
+            ("camera_down_m", self.camera_down_m, CAMERA_OFFSET_M),
         ];
         for (name, v, bounds) in bounded {
             bounds.check(name, v)?;

@@ -60,7 +60,7 @@ pub struct MavlinkOptions {
     /// the renderer: a real vehicle would fly towards nothing).
     pub simulator_only: bool,
     /// Where the camera sits on the airframe, from its centre, body FRD, metres (`[control]`
-    /// `camera_forward_m` and `camera_right_m`, 0 down). PX4's LANDING_TARGET adds it
+    /// `camera_forward_m`, `camera_right_m`, `camera_down_m`). PX4's LANDING_TARGET adds it
     /// (mavlink.md §8.4); on ArduPilot `PLND_CAM_POS_X/Y` do, and the start warns when they
     /// differ from it.
     pub camera_body_frd_m: [f64; 3],
