@@ -163,8 +163,8 @@ fn a_camera_position_unlike_plnd_cam_pos_is_warned_before_the_flight() {
     assert_eq!(s["bridge_exit_code"], 3, "{s}\n{}", f.stderr);
     let bridge_log = std::fs::read_to_string(f.dir.join("bridge.stderr.log")).unwrap_or_default();
     assert!(
-        bridge_log.contains("PLND_CAM_POS_X/Y are 0.000, 0.000 m")
-            && bridge_log.contains("are 0.040, 0.000 m"),
+        bridge_log.contains("PLND_CAM_POS_X/Y/Z are 0.000, 0.000, 0.000 m")
+            && bridge_log.contains("are 0.040, 0.000, 0.000 m"),
         "{bridge_log}"
     );
 }

@@ -418,30 +418,34 @@ async fn advise_ardupilot(ctx: &Ctx) {
         None => warn!("GUID_TIMEOUT not found: this firmware stops after a fixed 3 s without setpoints"),
         _ => {}
     }
-    let x = ctx.read_param("PLND_CAM_POS_X").await;
-    let y = ctx.read_param("PLND_CAM_POS_Y").await;
-    if let (Some(x), Some(y)) = (x, y) {
-        let ours = lock(&ctx.shared).camera_body_frd_m;
-        if let Some(m) = camera_offset_mismatch([x, y], &ours) {
-            warn!("{m}");
+    let mut plnd = [0.0; 3];
+    for (v, axis) in plnd.iter_mut().zip(["X", "Y", "Z"]) {
+        match ctx.read_param(&format!("PLND_CAM_POS_{axis}")).await {
+            Some(read) => *v = read,
+            None => return,
         }
+    }
+    let ours = lock(&ctx.shared).camera_body_frd_m;
+    if let Some(m) = camera_offset_mismatch(&Vector3::from(plnd), &ours) {
+        warn!("{m}");
     }
 }
 
 /// Within this, ArduPilot's camera position and ours agree, metres.
 const CAMERA_OFFSET_TOLERANCE_M: f64 = 0.005;
 
-/// ArduPilot's precision landing adds `PLND_CAM_POS_X/Y` to the target itself (mavlink.md
+/// ArduPilot's precision landing adds `PLND_CAM_POS_X/Y/Z` to the target itself (mavlink.md
 /// §8.4), while our descent before the commit brings the point `[control]` names over the pad.
 /// When the two differ, the landing after the commit moves to another point: the warning.
-fn camera_offset_mismatch(plnd_xy_m: [f64; 2], ours: &Vector3<f64>) -> Option<String> {
-    let apart = (plnd_xy_m[0] - ours.x).hypot(plnd_xy_m[1] - ours.y);
+fn camera_offset_mismatch(plnd_m: &Vector3<f64>, ours: &Vector3<f64>) -> Option<String> {
+    let apart = (plnd_m - ours).norm();
     (apart > CAMERA_OFFSET_TOLERANCE_M).then(|| {
         format!(
-            "PLND_CAM_POS_X/Y are {:.3}, {:.3} m but [control] camera_forward_m, camera_right_m \
-             are {:.3}, {:.3} m: the precision landing after the commit centres a point {apart:.3} m \
-             from the one the descent centred (set both alike, docs/backends/mavlink-ardupilot.md)",
-            plnd_xy_m[0], plnd_xy_m[1], ours.x, ours.y
+            "PLND_CAM_POS_X/Y/Z are {:.3}, {:.3}, {:.3} m but [control] camera_forward_m, \
+             camera_right_m, camera_down_m are {:.3}, {:.3}, {:.3} m, {apart:.3} m apart: the \
+             precision landing after the commit centres another point than the descent before \
+             it (set both alike, docs/backends/mavlink-ardupilot.md)",
+            plnd_m.x, plnd_m.y, plnd_m.z, ours.x, ours.y, ours.z
         )
     })
 }
@@ -577,12 +581,19 @@ mod tests {
 
     #[test]
     fn a_camera_position_unlike_ours_is_named() {
-        let ours = Vector3::new(0.04, 0.0, 0.0);
-        assert_eq!(camera_offset_mismatch([0.042, 0.001], &ours), None);
-        let m = camera_offset_mismatch([0.0, 0.0], &ours).expect("4 cm apart");
-        assert!(m.contains("PLND_CAM_POS_X/Y are 0.000, 0.000 m"), "{m}");
-        assert!(m.contains("are 0.040, 0.000 m"), "{m}");
-        assert!(m.contains("centres a point 0.040 m from the one"), "{m}");
-        assert!(camera_offset_mismatch([0.04, -0.03], &ours).is_some());
+        let ours = Vector3::new(0.04, 0.0, 0.05);
+        let near = Vector3::new(0.042, 0.001, 0.049);
+        assert_eq!(camera_offset_mismatch(&near, &ours), None);
+        let m = camera_offset_mismatch(&Vector3::zeros(), &ours).expect("6 cm apart");
+        assert!(
+            m.contains("PLND_CAM_POS_X/Y/Z are 0.000, 0.000, 0.000 m"),
+            "{m}"
+        );
+        assert!(
+            m.contains("are 0.040, 0.000, 0.050 m, 0.064 m apart"),
+            "{m}"
+        );
+        let below_only = Vector3::new(0.04, 0.0, 0.0);
+        assert!(camera_offset_mismatch(&below_only, &ours).is_some());
     }
 }
