@@ -65,6 +65,17 @@ pub struct Spread {
     pub max: f64,
 }
 
+impl Spread {
+    /// Of `values`; `None` for none.
+    fn of(values: &[f64]) -> Option<Spread> {
+        Some(Spread {
+            median: median(values)?,
+            p95: percentile(values, 95.0)?,
+            max: values.iter().copied().reduce(f64::max)?,
+        })
+    }
+}
+
 /// A median only.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Median {
@@ -81,6 +92,9 @@ pub struct SystemResult {
     pub on_pad: usize,
     /// Camera-to-pad-centre distance at touchdown over the landings that touched down, metres.
     pub touchdown_error_m: Option<Spread>,
+    /// The airframe centre's distance from the pad's centre at touchdown, metres: the camera's
+    /// but for `[control]` `camera_forward_m` and `camera_right_m`.
+    pub airframe_touchdown_error_m: Option<Spread>,
     /// Wrong pose candidates per judged detection, pooled over the landings.
     pub wrong_candidate_rate: Option<f64>,
     /// Pad-normal jumps over 20 deg per pair of consecutive detections, pooled.
@@ -305,6 +319,10 @@ fn summarise(group: &[Landing]) -> SystemResult {
         .iter()
         .filter_map(|l| l.report.touchdown_error_m)
         .collect();
+    let airframe: Vec<f64> = group
+        .iter()
+        .filter_map(|l| l.report.airframe_touchdown_error_m)
+        .collect();
     let times: Vec<f64> = group
         .iter()
         .filter_map(|l| l.report.time_to_land_s)
@@ -317,14 +335,8 @@ fn summarise(group: &[Landing]) -> SystemResult {
     SystemResult {
         landings: group.len(),
         on_pad: group.iter().filter(|l| l.report.on_pad).count(),
-        touchdown_error_m: match (
-            median(&errors),
-            percentile(&errors, 95.0),
-            errors.iter().copied().reduce(f64::max),
-        ) {
-            (Some(median), Some(p95), Some(max)) => Some(Spread { median, p95, max }),
-            _ => None,
-        },
+        touchdown_error_m: Spread::of(&errors),
+        airframe_touchdown_error_m: Spread::of(&airframe),
         wrong_candidate_rate: summary.wrong_candidate_rate,
         discontinuity_rate: summary.discontinuity_rate,
         detect_hz: summary.detect_hz,

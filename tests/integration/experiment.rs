@@ -44,6 +44,7 @@ fn outcomes_do_not_depend_on_jobs_and_out_writes_the_figures() {
         for key in [
             "on_pad",
             "touchdown_error_m",
+            "airframe_touchdown_error_m",
             "wrong_candidate_rate",
             "discontinuity_rate",
             "detect_hz",
