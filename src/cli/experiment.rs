@@ -92,8 +92,8 @@ pub struct SystemResult {
     pub on_pad: usize,
     /// Camera-to-pad-centre distance at touchdown over the landings that touched down, metres.
     pub touchdown_error_m: Option<Spread>,
-    /// The airframe centre's distance from the pad's centre at touchdown, metres: the camera's
-    /// but for `[control]` `camera_forward_m` and `camera_right_m`.
+    /// The airframe centre's distance from the pad's centre at touchdown, metres: the simulated
+    /// Spark's camera sits 0.04 m ahead of it (`DroneParams::spark`).
     pub airframe_touchdown_error_m: Option<Spread>,
     /// Wrong pose candidates per judged detection, pooled over the landings.
     pub wrong_candidate_rate: Option<f64>,

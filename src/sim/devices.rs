@@ -650,5 +650,11 @@ mod tests {
             (td.error_m - c.error_m).abs() < 0.005,
             "calm: straight down {td:?} {c:?}"
         );
+        // The centre's error leaves out the camera's lead, 0.04 m north here.
+        assert!(
+            (td.centre_error_m - start_e.hypot(start_n)).abs() < 0.005,
+            "{td:?}"
+        );
+        assert!(td.error_m - td.centre_error_m > 0.02, "{td:?}");
     }
 }

@@ -139,7 +139,11 @@ fn heartbeat_loss_stops_the_bridge_with_a_lost_link() {
 
 #[test]
 fn a_refused_arm_is_an_error_with_the_autopilots_reason() {
-    let config = bridge_config("refuse-arm", "[mavlink]\nready_timeout_s = 5.0\n");
+    // A camera offset unlike the double's PLND_CAM_POS (0) is warned of before the arm.
+    let config = bridge_config(
+        "refuse-arm",
+        "[mavlink]\nready_timeout_s = 5.0\n[control]\ncamera_forward_m = 0.04\n",
+    );
     let f = fly("refuse-arm", &["--refuse-arm", "--bridge-config", &config]);
     let s = &f.summary;
     assert_eq!(s["bridge_exit_code"], 3, "{s}\n{}", f.stderr);
@@ -148,25 +152,12 @@ fn a_refused_arm_is_an_error_with_the_autopilots_reason() {
         bridge_log.contains("arming") && bridge_log.contains("PreArm"),
         "{bridge_log}"
     );
-    assert_eq!(f.code, Some(0), "{s}");
-}
-
-#[test]
-fn a_camera_position_unlike_plnd_cam_pos_is_warned_before_the_flight() {
-    // The refused arm ends the run right after the parameter check, where the warning comes.
-    let config = bridge_config(
-        "cam-pos",
-        "[mavlink]\nready_timeout_s = 5.0\n[control]\ncamera_forward_m = 0.04\n",
-    );
-    let f = fly("cam-pos", &["--refuse-arm", "--bridge-config", &config]);
-    let s = &f.summary;
-    assert_eq!(s["bridge_exit_code"], 3, "{s}\n{}", f.stderr);
-    let bridge_log = std::fs::read_to_string(f.dir.join("bridge.stderr.log")).unwrap_or_default();
     assert!(
         bridge_log.contains("PLND_CAM_POS_X/Y/Z are 0.000, 0.000, 0.000 m")
             && bridge_log.contains("are 0.040, 0.000, 0.000 m"),
         "{bridge_log}"
     );
+    assert_eq!(f.code, Some(0), "{s}");
 }
 
 #[test]

@@ -274,9 +274,10 @@ pub struct SyntheticTruth {
 
 impl SyntheticTruth {
     /// Latches the touchdown at `time`, judged from the newest pose the camera read (at most one
-    /// render tick old): the horizontal distance from the camera to the pad centre, and whether a
-    /// square footprint of side `footprint_m` (metres, turned with the heading, centred on the
-    /// camera) lies inside the pad's outline; a non-finite footprint is never on the pad. The
+    /// render tick old): the horizontal distances from the camera and from the vehicle's centre to
+    /// the pad centre, and whether a square footprint of side `footprint_m` (metres, turned with
+    /// the heading, centred on the vehicle's centre) lies inside the pad's outline; a non-finite
+    /// footprint is never on the pad. The
     /// first call wins; later calls return it unchanged. `None` before any pose arrived.
     pub fn mark_touchdown(&self, time: Timestamp, footprint_m: f64) -> Option<Touchdown> {
         let mut s = lock(&self.state);

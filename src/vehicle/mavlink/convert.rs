@@ -289,13 +289,11 @@ mod tests {
         let seen = body_from_level * Vector3::new(1.0, 0.0, 2.0) - camera;
         let p = px4_target_ned(&vehicle, &camera, &seen, 0.0, pitch, FRAC_PI_2);
         assert!((p - Vector3::new(10.0, 21.0, 0.0)).norm() < 1e-9, "{p}");
-        // Without the offset, PX4 would put the pad where the camera is over it instead.
+        // Without the offset the pad would be short by the camera's place, turned by the pitch
+        // (forward 0.04 cos + 0.05 sin, down 0.05 cos - 0.04 sin) and the heading (east).
         let p = px4_target_ned(&vehicle, &Vector3::zeros(), &seen, 0.0, pitch, FRAC_PI_2);
-        let level_offset = Rotation3::from_euler_angles(0.0, pitch, FRAC_PI_2) * camera;
-        assert!(
-            (p - Vector3::new(10.0, 21.0, 0.0) + level_offset).norm() < 1e-9,
-            "{p}"
-        );
-        assert!((level_offset.y - (0.04 * pitch.cos() + 0.05 * pitch.sin())).abs() < 1e-9);
+        let (s, c) = pitch.sin_cos();
+        let want = Vector3::new(10.0, 21.0 - (0.04 * c + 0.05 * s), -(0.05 * c - 0.04 * s));
+        assert!((p - want).norm() < 1e-9, "{p} vs {want}");
     }
 }

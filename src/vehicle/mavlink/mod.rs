@@ -61,7 +61,7 @@ pub struct MavlinkOptions {
     pub simulator_only: bool,
     /// Where the camera sits on the airframe, from its centre, body FRD, metres (`[control]`
     /// `camera_forward_m`, `camera_right_m`, `camera_down_m`). PX4's LANDING_TARGET adds it
-    /// (mavlink.md §8.4); on ArduPilot `PLND_CAM_POS_X/Y` do, and the start warns when they
+    /// (mavlink.md §8.4); on ArduPilot `PLND_CAM_POS_X/Y/Z` do, and the start warns when they
     /// differ from it.
     pub camera_body_frd_m: [f64; 3],
 }

@@ -593,7 +593,7 @@ mod tests {
             m.contains("are 0.040, 0.000, 0.050 m, 0.064 m apart"),
             "{m}"
         );
-        let below_only = Vector3::new(0.04, 0.0, 0.0);
-        assert!(camera_offset_mismatch(&below_only, &ours).is_some());
+        let without_down = Vector3::new(0.04, 0.0, 0.0);
+        assert!(camera_offset_mismatch(&without_down, &ours).is_some());
     }
 }

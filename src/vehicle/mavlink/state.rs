@@ -469,6 +469,19 @@ mod tests {
             "{pose:?}"
         );
         assert!((pose.centre_ned_m - Vector3::new(1.0, 2.0, -1.5)).norm() < 1e-6);
+        // Facing north, nose 10 deg down, a camera 4 cm ahead and 5 cm below: forward
+        // 0.04 cos + 0.05 sin, down 0.05 cos - 0.04 sin of the pitch.
+        s.camera_body_frd_m = Vector3::new(0.04, 0.0, 0.05);
+        let pitch = (-10f32).to_radians();
+        s.attitude([0.0, pitch, 0.0]);
+        let pose = s.pose.expect("a pose");
+        let (sp, cp) = f64::from(pitch).sin_cos();
+        let want = Vector3::new(
+            1.0 + 0.04 * cp + 0.05 * sp,
+            2.0,
+            -1.5 + 0.05 * cp - 0.04 * sp,
+        );
+        assert!((pose.position_ned_m - want).norm() < 1e-6, "{pose:?}");
     }
 
     #[test]
