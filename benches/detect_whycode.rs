@@ -8,6 +8,12 @@
 //! simulator's floor gains 0.6, 1.0 and 1.4). These are the frames `benches/whycode_vs_original.sh`
 //! gives the original C++ too: with `WHYCODE_FRAMES_DIR=DIR` set, the bench first writes them
 //! there as `frame_NN.pgm`.
+//!
+//! `segment/<frame>/{speckle,flooded}`: one failed full search of a frame of floor only, at the
+//! grey below which 40 % of its pixels lie (the floor's texture split into thousands of
+//! segments, the costliest threshold of the sweep on a raw frame) and 99 % (the floor one
+//! flood). `<frame>` is `raw-960x720` (the renderer's frame) or `paper-1000x750` (the same
+//! frame through the DJI app's pipeline: scaled, WebP quality 10).
 
 mod scene;
 
@@ -16,9 +22,12 @@ use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use fiducial_lander::camera::CameraModel;
+use fiducial_lander::fiducial::whycode::segment::{SegmentParams, Segmenter};
 use fiducial_lander::fiducial::whycode::WhycodeDetector;
 use fiducial_lander::fiducial::{Detector, Kind};
 use fiducial_lander::pad::{Pad, PadConfig};
+use fiducial_lander::sim::link::LatencyProfile;
+use fiducial_lander::sim::pipeline::{Pipeline, PipelineParams};
 use fiducial_lander::sim::render::{RenderOptions, Renderer};
 use fiducial_lander::types::Frame;
 use nalgebra::Point3;
@@ -92,6 +101,54 @@ fn detect(c: &mut Criterion) {
         });
     }
     frames24(c, &camera, &size);
+    floods(c, &camera, &mut renderer);
+}
+
+/// Failed full searches of the floor at its costliest thresholds, raw and through the app.
+fn floods(c: &mut Criterion, camera: &CameraModel, renderer: &mut Renderer) {
+    let pad = Pad::new(Kind::WhycodeOrig, &PadConfig::default()).expect("valid pad");
+    let raw = frame_of(
+        renderer,
+        &pad,
+        Point3::new(0.0, 4.0, 1.2),
+        Point3::new(0.0, 8.0, 0.0),
+    )
+    .image;
+    let params = PipelineParams::for_profile(LatencyProfile::Paper);
+    let mut paper = image::GrayImage::new(1, 1);
+    Pipeline::new(params, camera.clone())
+        .deliver(&raw, &mut paper)
+        .expect("the app's pipeline takes the frame");
+    for (name, img) in [("raw", &raw), ("paper", &paper)] {
+        let (w, h) = img.dimensions();
+        let mut seg = Segmenter::new(w, h);
+        let seg_params = SegmentParams::default();
+        for (case, fraction) in [("speckle", 0.40), ("flooded", 0.99)] {
+            let threshold = grey_below(img.as_raw(), fraction);
+            let id = format!("segment/{name}-{w}x{h}/{case}");
+            c.bench_function(&id, |b| {
+                b.iter(|| {
+                    let found = seg.search(img.as_raw(), None, threshold, None, &seg_params);
+                    assert!(found.blob.is_none(), "{id}: the floor holds no marker");
+                })
+            });
+        }
+    }
+}
+
+/// The smallest threshold below which at least `fraction` of the pixels lie.
+fn grey_below(grey: &[u8], fraction: f64) -> u16 {
+    let mut counts = [0usize; 256];
+    grey.iter().for_each(|&g| counts[g as usize] += 1);
+    let wanted = (grey.len() as f64 * fraction) as usize;
+    let mut below = 0;
+    for (g, &n) in counts.iter().enumerate() {
+        below += n;
+        if below >= wanted {
+            return g as u16 + 1;
+        }
+    }
+    256
 }
 
 /// The 24 landing frames of the single-marker pad, dark floor first.

@@ -102,8 +102,8 @@ pub struct SearchOutcome {
     pub segments_examined: u32,
 }
 
-/// What the fill records per segment: size, bounding box and grey sum. The moments are summed
-/// afterwards over its spans, and only for a candidate that passed the tests before them.
+/// What the fill records per segment: size and bounding box. The moments and the grey sums are
+/// summed afterwards over its spans, and only for a candidate that passed the tests before them.
 #[derive(Debug, Clone, Copy, Default)]
 struct Stats {
     size: u64,
@@ -113,7 +113,6 @@ struct Stats {
     miny: u32,
     maxx: u32,
     maxy: u32,
-    sum_grey: u64,
 }
 
 impl Stats {
@@ -132,7 +131,6 @@ impl Stats {
             miny: self.miny.min(more.miny),
             maxx: self.maxx.max(more.maxx),
             maxy: self.maxy.max(more.maxy),
-            sum_grey: self.sum_grey + more.sum_grey,
         }
     }
     fn roundness(&self, area_ratio: f64) -> f64 {
@@ -191,6 +189,65 @@ fn next_dark(grey: &[u8], from: usize, to: usize, threshold: u16) -> Option<usiz
         .map(|k| from + skipped + k)
 }
 
+/// Whether more than `min_size_px` pixels are at or above `threshold` (white): a marker's centre
+/// is a white segment larger than that (§4.3 step 4), so a frame with fewer holds none.
+fn enough_white(grey: &[u8], threshold: u16, min_size_px: u32) -> bool {
+    let Ok(threshold) = u8::try_from(threshold) else {
+        return false;
+    };
+    let mut white = 0usize;
+    for chunk in grey.chunks(1 << 14) {
+        // Counted in bytes, 255 pixels at a time, so that the count vectorises.
+        white += chunk
+            .chunks(255)
+            .map(|c| c.iter().fold(0u8, |n, &g| n + (g >= threshold) as u8) as usize)
+            .sum::<usize>();
+        if white > min_size_px as usize {
+            return true;
+        }
+    }
+    false
+}
+
+/// The index of the first pixel in `from..to` darker than `threshold` that no segment of the
+/// search holds (labels from `first_segment` on, and the border, are held).
+#[inline]
+fn next_unfilled(
+    grey: &[u8],
+    labels: &[u32],
+    from: usize,
+    to: usize,
+    threshold: u16,
+    first_segment: u32,
+) -> Option<usize> {
+    let open = |q: usize| (grey[q] as u16) < threshold && labels[q] < first_segment;
+    let mut p = from;
+    while p + SCAN_CHUNK <= to {
+        // Bright stretches are skipped as the scan skips them, reading no labels.
+        p = next_dark(grey, p, to, threshold)?;
+        let end = p + SCAN_CHUNK;
+        if end > to {
+            break;
+        }
+        let (g, l) = (&grey[p..end], &labels[p..end]);
+        let any_open = g.iter().zip(l).fold(false, |any, (&g, &l)| {
+            any | ((g as u16) < threshold && l < first_segment)
+        });
+        if any_open {
+            break;
+        }
+        p = end;
+    }
+    (p..to).find(|&q| open(q))
+}
+
+/// A run of the fill still to extend, with the extended run it was found from.
+#[derive(Debug, Clone, Copy, Default)]
+struct Pending {
+    run: Span,
+    parent: Option<Span>,
+}
+
 /// The marker a full search found, as [`Segmenter::release`] needs it.
 #[derive(Debug, Clone, Copy)]
 struct Found {
@@ -232,7 +289,7 @@ pub struct Segmenter {
     labels: Vec<u32>,
     /// Labelled runs of the fill still to extend; each labels new pixels, so it never holds more
     /// than the image's.
-    stack: Vec<Span>,
+    stack: Vec<Pending>,
     /// The current candidate's spans: the outer segment's, then the inner's.
     spans: Vec<Span>,
     /// Labels below this are unclassified; the current search's labels start at it.
@@ -270,7 +327,7 @@ impl Segmenter {
             width: w,
             height: h,
             labels: vec![0; w * h],
-            stack: vec![Span::default(); w * h],
+            stack: vec![Pending::default(); w * h],
             spans: vec![Span::default(); w * h],
             base: 1,
             next_label: 1,
@@ -329,6 +386,15 @@ impl Segmenter {
     ) -> SearchOutcome {
         debug_assert!(grey.len() == self.labels.len());
         self.next_generation();
+        if claimed.is_none() && !enough_white(grey, threshold, params.min_size_px) {
+            // No white segment can pass the size test, so no black one has a centre: the
+            // answer is known without flooding a frame that is all (or nearly all) black.
+            self.found = None;
+            return SearchOutcome {
+                blob: None,
+                segments_examined: 0,
+            };
+        }
         let tracking = start.is_some();
         let len = self.labels.len();
         let start = start.filter(|&s| s < len).unwrap_or(0);
@@ -525,6 +591,7 @@ impl Segmenter {
     ) -> SearchOutcome {
         let len = self.labels.len();
         let black_free = self.base + BLACK;
+        let first_segment = self.base + FIRST_SEGMENT;
         let mut examined = 0u32;
         let mut found = None;
         // Two spans, start..len then 0..start (tracking only): the scan wraps once.
@@ -532,10 +599,24 @@ impl Segmenter {
         'spans: for (from, to) in [(start, len), (0, wrap_to)] {
             let mut p = from;
             while p < to {
-                // Runs of dark pixels (a flooded floor) are walked one by one; bright ones are
-                // skipped a chunk at a time.
+                // Bright pixels are skipped a chunk at a time, and so are dark ones that an
+                // earlier fill of this search took (a flooded floor).
                 if (pass.grey[p] as u16) >= pass.threshold {
                     match next_dark(pass.grey, p, to, pass.threshold) {
+                        Some(q) => p = q,
+                        None => break,
+                    }
+                }
+                if self.labels[p] >= first_segment {
+                    let next = next_unfilled(
+                        pass.grey,
+                        &self.labels,
+                        p,
+                        to,
+                        pass.threshold,
+                        first_segment,
+                    );
+                    match next {
                         Some(q) => p = q,
                         None => break,
                     }
@@ -639,10 +720,30 @@ impl Segmenter {
             v0: m.v0,
             v1: m.v1,
             bbox: (outer.minx, outer.miny, outer.maxx, outer.maxy),
-            outer_mean: outer.sum_grey as f64 / outer.size as f64,
-            inner_mean: inner.sum_grey as f64 / inner.size as f64,
+            outer_mean: self.mean_grey(pass.grey, 0..outer.spans, outer.size),
+            inner_mean: self.mean_grey(
+                pass.grey,
+                outer.spans..outer.spans + inner.spans,
+                inner.size,
+            ),
             n_total: n_total as u64,
         })
+    }
+
+    /// The mean grey of the `size` pixels of the spans `spans`.
+    fn mean_grey(&self, grey: &[u8], spans: std::ops::Range<usize>, size: u64) -> f64 {
+        let w = self.width;
+        let sum: u64 = self.spans[spans]
+            .iter()
+            .map(|s| {
+                let row = s.y as usize * w;
+                grey[row + s.x0 as usize..=row + s.x1 as usize]
+                    .iter()
+                    .map(|&g| g as u64)
+                    .sum::<u64>()
+            })
+            .sum();
+        sum as f64 / size as f64
     }
 
     /// 4-connected scanline fill from `seed` over black (`want_black`) or white pixels, its spans
@@ -688,17 +789,20 @@ impl Segmenter {
         };
         let labels = &mut self.labels[..];
         labels[seed] = id;
-        self.stack[0] = Span {
-            y: sy as u16,
-            x0: sx as u16,
-            x1: sx as u16,
+        self.stack[0] = Pending {
+            run: Span {
+                y: sy as u16,
+                x0: sx as u16,
+                x1: sx as u16,
+            },
+            parent: None,
         };
         let mut top = 1;
         let mut n_spans = first;
         while top > 0 {
             top -= 1;
             // A run already labelled: extend it to the whole row span.
-            let run = self.stack[top];
+            let Pending { run, parent } = self.stack[top];
             let y = run.y as u32;
             let row = y as usize * w;
             let (mut x0, mut x1) = (run.x0 as usize, run.x1 as usize);
@@ -710,27 +814,32 @@ impl Segmenter {
                 x1 += 1;
                 labels[row + x1] = id;
             }
-            self.spans[n_spans] = Span {
+            let span = Span {
                 y: y as u16,
                 x0: x0 as u16,
                 x1: x1 as u16,
             };
+            self.spans[n_spans] = span;
             n_spans += 1;
             stats.size += (x1 - x0 + 1) as u64;
-            stats.sum_grey += pass.grey[row + x0..=row + x1]
-                .iter()
-                .map(|&g| g as u32)
-                .sum::<u32>() as u64;
             stats.minx = stats.minx.min(x0 as u32);
             stats.maxx = stats.maxx.max(x1 as u32);
             stats.miny = stats.miny.min(y);
             stats.maxy = stats.maxy.max(y);
             // The runs of joining pixels in the rows above and below, labelled as they are
-            // found (so each pixel is classified once) and stacked to be extended.
+            // found (so each pixel is classified once) and stacked to be extended. The run this
+            // one was found from is all this segment's: its pixels are not looked at again.
             for ny in [y - 1, y + 1] {
                 let nrow = ny as usize * w;
+                let skip = parent
+                    .filter(|p| p.y as u32 == ny)
+                    .map_or((usize::MAX, usize::MAX), |p| (p.x0 as usize, p.x1 as usize));
                 let mut nx = x0;
                 while nx <= x1 {
+                    if nx == skip.0.max(x0) {
+                        nx = skip.1 + 1;
+                        continue;
+                    }
                     if !joins(labels, nrow + nx) {
                         nx += 1;
                         continue;
@@ -742,10 +851,13 @@ impl Segmenter {
                         labels[nrow + nx] = id;
                         nx += 1;
                     }
-                    self.stack[top] = Span {
-                        y: ny as u16,
-                        x0: start as u16,
-                        x1: (nx - 1) as u16,
+                    self.stack[top] = Pending {
+                        run: Span {
+                            y: ny as u16,
+                            x0: start as u16,
+                            x1: (nx - 1) as u16,
+                        },
+                        parent: Some(span),
                     };
                     top += 1;
                 }
@@ -932,8 +1044,18 @@ mod tests {
         assert!(seg.search(&disc, None, 128, None, &params).blob.is_none());
         let blank = vec![200u8; w * h];
         assert!(seg.search(&blank, None, 128, None, &params).blob.is_none());
-        let black = vec![0u8; w * h];
-        assert!(seg.search(&black, None, 128, None, &params).blob.is_none());
+        let mut black = vec![0u8; w * h];
+        let outcome = seg.search(&black, None, 128, None, &params);
+        assert!(outcome.blob.is_none());
+        // Too little white for a marker's centre: answered without a fill.
+        assert_eq!(outcome.segments_examined, 0);
+        black[40 * w + 40..40 * w + 71].fill(255);
+        let outcome = seg.search(&black, None, 128, None, &params);
+        assert!(outcome.blob.is_none());
+        assert!(
+            outcome.segments_examined > 0,
+            "31 white pixels may be a centre"
+        );
     }
 
     /// A frame whose every pixel is labelled: a black flood over a grey floor, with small
@@ -969,6 +1091,119 @@ mod tests {
             let start = 50 * w + 80;
             let tracked = seg.search(&ring, None, 128, Some(start), &params);
             assert_eq!(tracked.blob, fresh.blob);
+        }
+    }
+
+    /// The 4-connected components of the pixels inside the one-pixel border for which `member`
+    /// holds, by a plain breadth-first search: a component per pixel, `usize::MAX` elsewhere.
+    fn components(w: usize, h: usize, member: impl Fn(usize) -> bool) -> Vec<usize> {
+        let mut comp = vec![usize::MAX; w * h];
+        let inside = |i: usize| (1..w - 1).contains(&(i % w)) && (1..h - 1).contains(&(i / w));
+        let mut count = 0;
+        for seed in 0..w * h {
+            if !inside(seed) || !member(seed) || comp[seed] != usize::MAX {
+                continue;
+            }
+            let mut queue = std::collections::VecDeque::from([seed]);
+            comp[seed] = count;
+            while let Some(i) = queue.pop_front() {
+                for n in [i - 1, i + 1, i - w, i + w] {
+                    if inside(n) && member(n) && comp[n] == usize::MAX {
+                        comp[n] = count;
+                        queue.push_back(n);
+                    }
+                }
+            }
+            count += 1;
+        }
+        comp
+    }
+
+    /// Frames that hide no marker: a speckle of single pixels and short runs (the raw sensor's
+    /// textured floor), a flood with white islands, and blobs on white.
+    fn markerless_frames(w: usize, h: usize) -> Vec<Vec<u8>> {
+        let mut rng = 0x2545_f491_u32;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng
+        };
+        let speckle: Vec<u8> = (0..w * h).map(|_| (next() % 256) as u8).collect();
+        let mut flood = vec![60u8; w * h];
+        let mut blobs = vec![220u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                if (x / 7 + y / 5) % 4 == 0 && (x + 3 * y) % 17 != 0 {
+                    flood[y * w + x] = 200;
+                }
+                if (x / 9) % 3 == 0 && (y / 4) % 2 == 0 {
+                    blobs[y * w + x] = 30;
+                }
+            }
+        }
+        vec![speckle, flood, blobs]
+    }
+
+    #[test]
+    fn a_failed_full_search_fills_every_dark_component_once_and_whole() {
+        let (w, h) = (157, 93);
+        let params = SegmentParams::default();
+        for (f, img) in markerless_frames(w, h).iter().enumerate() {
+            for threshold in [60u16, 110, 128, 201] {
+                let mut seg = Segmenter::new(w as u32, h as u32);
+                // An earlier search's labels must not change this one's.
+                seg.search(img, None, 255 - threshold, None, &params);
+                let outcome = seg.search(img, None, threshold, None, &params);
+                assert!(outcome.blob.is_none());
+                let white_px = img.iter().filter(|&&g| g as u16 >= threshold).count();
+                if white_px <= params.min_size_px as usize {
+                    // Too little white for a centre: nothing needs filling.
+                    assert_eq!(outcome.segments_examined, 0);
+                    continue;
+                }
+                let black = components(w, h, |i| (img[i] as u16) < threshold);
+                let white = components(w, h, |i| (img[i] as u16) >= threshold);
+                let first = seg.base + FIRST_SEGMENT;
+                // Component to label and back: each dark component is one segment, and each
+                // white one an inner segment is whole.
+                let mut of_comp = std::collections::HashMap::new();
+                let mut of_label = std::collections::HashMap::new();
+                for i in 0..w * h {
+                    let (c, l) = (black[i].min(white[i]), seg.labels[i]);
+                    if black[i] != usize::MAX {
+                        assert!(
+                            l >= first && l != BORDER,
+                            "frame {f} t {threshold}: dark pixel {i} unfilled"
+                        );
+                    }
+                    if c == usize::MAX || l < first {
+                        continue;
+                    }
+                    let dark = black[i] != usize::MAX;
+                    assert_eq!(
+                        *of_comp.entry((dark, c)).or_insert(l),
+                        l,
+                        "frame {f} t {threshold}: component split"
+                    );
+                    assert_eq!(
+                        *of_label.entry(l).or_insert((dark, c)),
+                        (dark, c),
+                        "frame {f} t {threshold}: segments merged"
+                    );
+                }
+                let white_filled = of_comp.keys().filter(|(dark, _)| !dark).count();
+                assert_eq!(
+                    white
+                        .iter()
+                        .filter(|&&c| c != usize::MAX && of_comp.contains_key(&(false, c)))
+                        .count(),
+                    (0..w * h)
+                        .filter(|&i| white[i] != usize::MAX && seg.labels[i] >= first)
+                        .count(),
+                    "frame {f} t {threshold}: {white_filled} inner segments not whole"
+                );
+            }
         }
     }
 
