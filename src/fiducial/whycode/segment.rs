@@ -1094,6 +1094,17 @@ mod tests {
         }
     }
 
+    /// A seeded xorshift32 generator: the tests' frames are the same on every run.
+    fn xorshift(seed: u32) -> impl FnMut() -> u32 {
+        let mut state = seed;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state
+        }
+    }
+
     /// The 4-connected components of the pixels inside the one-pixel border for which `member`
     /// holds, by a plain breadth-first search: a component per pixel, `usize::MAX` elsewhere.
     fn components(w: usize, h: usize, member: impl Fn(usize) -> bool) -> Vec<usize> {
@@ -1122,13 +1133,7 @@ mod tests {
     /// Frames that hide no marker: a speckle of single pixels and short runs (the raw sensor's
     /// textured floor), a flood with white islands, and blobs on white.
     fn markerless_frames(w: usize, h: usize) -> Vec<Vec<u8>> {
-        let mut rng = 0x2545_f491_u32;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 17;
-            rng ^= rng << 5;
-            rng
-        };
+        let mut next = xorshift(0x2545_f491);
         let speckle: Vec<u8> = (0..w * h).map(|_| (next() % 256) as u8).collect();
         let mut flood = vec![60u8; w * h];
         let mut blobs = vec![220u8; w * h];
@@ -1218,13 +1223,7 @@ mod tests {
             (112.0, 105.0),
         ];
         let mut img = vec![215u8; w * h];
-        let mut rng = 0x9e37_79b9_u32;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 17;
-            rng ^= rng << 5;
-            rng
-        };
+        let mut next = xorshift(0x9e37_79b9);
         for y in 1..h - 1 {
             for x in 1..w - 1 {
                 let clear = centres
