@@ -190,7 +190,7 @@ fn next_dark(grey: &[u8], from: usize, to: usize, threshold: u16) -> Option<usiz
 }
 
 /// Whether more than `min_size_px` pixels are at or above `threshold` (white): a marker's centre
-/// is a white segment larger than that (§4.3 step 4), so a frame with fewer holds none.
+/// is a white segment larger than that (§4.3 step 3), so a frame with fewer holds none.
 fn enough_white(grey: &[u8], threshold: u16, min_size_px: u32) -> bool {
     let Ok(threshold) = u8::try_from(threshold) else {
         return false;
@@ -935,7 +935,7 @@ fn disc_moments(spans: &[Span]) -> DiscMoments {
     }
 }
 
-/// §4.3 steps 4–6 on a candidate's outer and inner segments: the inner's size and roundness,
+/// §4.3 steps 3–5 on a candidate's outer and inner segments: the inner's size and roundness,
 /// the area ratio and the concentricity.
 fn inner_tests_pass(outer: &Stats, inner: &Stats, params: &SegmentParams) -> bool {
     if inner.size <= params.min_size_px as u64 {
@@ -1021,6 +1021,8 @@ mod tests {
         assert!((blob.x - 60.3).abs() < MOMENT_TOL_PX && (blob.y - 44.8).abs() < MOMENT_TOL_PX);
         assert!((2.0 * blob.m0 - 25.0).abs() < 2.0 * MOMENT_TOL_PX);
         assert_eq!(out.segments_examined, 2);
+        // The means are the ring's and the centre's own grey.
+        assert_eq!((blob.outer_mean, blob.inner_mean), (20.0, 230.0));
         // An empty mask and no mask are the same search.
         assert_eq!(seg.search(&img, None, 128, None, &params), out);
         // Tracking from the centroid finds it again.
@@ -1055,6 +1057,28 @@ mod tests {
         assert!(
             outcome.segments_examined > 0,
             "31 white pixels may be a centre"
+        );
+    }
+
+    #[test]
+    fn a_claimed_centre_is_white_when_the_frame_has_no_other() {
+        // A black frame whose only white is claimed, the ring's centre and its outside: the
+        // claims make the ring, so the search must not be answered from the grey alone.
+        let (w, h) = (120, 90);
+        let ring = ring_image(w, h, 60.3, 44.8, 25.0, 0.5);
+        let black = vec![20u8; w * h];
+        let claimed: Vec<u8> = ring.iter().map(|&g| (g > 128) as u8).collect();
+        let params = SegmentParams::default();
+        let mut seg = Segmenter::new(w as u32, h as u32);
+        let plain = seg
+            .search(&ring, None, 128, None, &params)
+            .blob
+            .expect("ring found");
+        let found = seg.search(&black, Some(&claimed), 128, None, &params);
+        let blob = found.blob.expect("the claimed white makes the ring");
+        assert_eq!(
+            (blob.x, blob.y, blob.m0, blob.m1),
+            (plain.x, plain.y, plain.m0, plain.m1)
         );
     }
 
@@ -1198,6 +1222,12 @@ mod tests {
                     );
                 }
                 let white_filled = of_comp.keys().filter(|(dark, _)| !dark).count();
+                // Once: every fill was a whole component's, and none was repeated.
+                assert_eq!(
+                    outcome.segments_examined as usize,
+                    of_comp.len(),
+                    "frame {f} t {threshold}: fills and components differ"
+                );
                 assert_eq!(
                     white
                         .iter()
