@@ -11,8 +11,8 @@
 //!
 //! `segment/<frame>/{speckle,flooded}`: one failed full search of a frame of floor only, at the
 //! grey below which 40 % of its pixels lie (the floor's texture split into thousands of
-//! segments, the costliest threshold of the sweep on a raw frame) and 99 % (the floor one
-//! flood). `<frame>` is `raw-960x720` (the renderer's frame) or `paper-1000x750` (the same
+//! segments, the costliest threshold of the sweep on a raw frame) and 99 % (the floor filled as
+//! one segment). `<frame>` is `raw-960x720` (the renderer's frame) or `paper-1000x750` (the same
 //! frame through the DJI app's pipeline: scaled, WebP quality 10).
 
 mod scene;
