@@ -1,6 +1,6 @@
 //! The command line as a user meets it: refusals with the valid choices, bad config files.
 
-use crate::{binary, temp_file};
+use crate::{binary, fly_mavlink_connecting, temp_file};
 
 #[test]
 fn unknown_marker_is_refused_with_the_valid_list() {
@@ -215,14 +215,7 @@ fn airframe_gimbal_angles_are_refused_for_ardupilot() {
     // No camera is given either, so a run that got past the setting would stop on that: the
     // message says which check refused it. Nothing listens on the port, and nothing connects.
     let refusal = |autopilot: &str| {
-        let out = binary()
-            .args([
-                "fly",
-                "--backend",
-                "mavlink",
-                "--connect",
-                "tcpout:127.0.0.1:9",
-            ])
+        let out = fly_mavlink_connecting("tcpout:127.0.0.1:9")
             .args(["--autopilot", autopilot, "--config"])
             .arg(&path)
             .output()

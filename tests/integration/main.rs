@@ -18,6 +18,13 @@ pub fn binary() -> std::process::Command {
     std::process::Command::new(env!("CARGO_BIN_EXE_fiducial-lander"))
 }
 
+/// `fly --backend mavlink --connect address`, to be given more arguments.
+pub fn fly_mavlink_connecting(address: &str) -> std::process::Command {
+    let mut cmd = binary();
+    cmd.args(["fly", "--backend", "mavlink", "--connect", address]);
+    cmd
+}
+
 /// `text` written to `name` in a directory of this test process's own, `tag` naming it.
 pub fn temp_file(tag: &str, name: &str, text: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("fl-{tag}-{}", std::process::id()));

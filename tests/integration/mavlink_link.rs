@@ -6,7 +6,7 @@ use std::io::Write;
 use std::net::TcpListener;
 use std::time::{Duration, Instant};
 
-use crate::binary;
+use crate::{binary, fly_mavlink_connecting};
 
 const PAD: &str = "2.0,1.5,30";
 
@@ -47,14 +47,7 @@ fn flags_of_the_other_backend_are_refused() {
         stderr(&out)
     );
 
-    let out = binary()
-        .args([
-            "fly",
-            "--backend",
-            "mavlink",
-            "--connect",
-            "tcpout:127.0.0.1:5760",
-        ])
+    let out = fly_mavlink_connecting("tcpout:127.0.0.1:5760")
         .output()
         .expect("runs");
     assert_eq!(out.status.code(), Some(2));
