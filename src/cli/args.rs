@@ -432,9 +432,14 @@ pub struct ExperimentArgs {
     /// on it.
     #[arg(long, value_parser = |s: &str| JOBS.parse(s))]
     pub jobs: Option<usize>,
-    /// Write per-landing records and the paper's figures into this directory.
+    /// Write per-landing records and the paper's figures into this directory; each landing is
+    /// stored as it ends, so a stopped experiment keeps the landings it finished.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Go on with the experiment stored in `--out`: fly only the landings it lacks (the
+    /// arguments must be those it was started with), then write the results of them all.
+    #[arg(long, requires = "out")]
+    pub resume: bool,
     /// Print one JSON object with the results on stdout instead of the table.
     #[arg(long)]
     pub json: bool,

@@ -52,7 +52,8 @@ pub fn run(args: &BenchArgs, interrupt: Option<&AtomicUsize>) -> anyhow::Result<
             let (report, records) = fly_recorded(&fly, None, interrupt)
                 .with_context(|| format!("{kind} landing {}", i + 1))?;
             if let StopReason::Interrupted(signal) = report.stop {
-                return Err(super::Interrupted(signal).into());
+                let stopped = anyhow::Error::new(super::Interrupted(signal));
+                return Err(stopped.context("bench: no figures were printed"));
             }
             latencies.extend(report.frame_to_command_ms);
             detect.extend(records.iter().filter_map(|r| r.detect_ms));

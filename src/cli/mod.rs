@@ -98,9 +98,10 @@ pub fn run(cli: &Cli, terminal: &indicatif::MultiProgress) -> anyhow::Result<Exi
     }
 }
 
-/// A signal (its number) stopped the command before it finished; every flight was stopped.
+/// A signal (its number) stopped the command before it finished; every flight was stopped. The
+/// command adds, as context, what it kept.
 #[derive(Debug, thiserror::Error)]
-#[error("interrupted by signal {0}: every flight was stopped, no results were written")]
+#[error("interrupted by signal {0}: every flight was stopped")]
 pub struct Interrupted(pub i32);
 
 /// A configuration or argument problem (exit code 2), as opposed to a failure while running.

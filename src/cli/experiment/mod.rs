@@ -3,23 +3,27 @@
 //! `18 i` degrees clockwise. With `--pipeline both` (the default) each landing is flown twice on
 //! the same seed, by this project's pipeline and by the paper's, in the same frames. Landings run
 //! in parallel, each fully determined by its seed, so the outcomes do not depend on `--jobs`
-//! (detection times are measured, and do).
+//! (detection times are measured, and do). With `--out`, each landing is stored as it ends
+//! ([`store`]), and `--resume` flies only the landings a directory lacks.
+
+pub mod store;
 
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use anyhow::Context;
-use serde::Serialize;
+use clap::ValueEnum;
+use serde::{Deserialize, Serialize};
 
 use super::args::{ExperimentArgs, FlyArgs, Pipelines};
-use super::fly::{fly_recorded, write_log, FlyReport};
+use super::fly::{fly_recorded, write_log};
 use super::UsageError;
 use crate::fiducial::Kind;
 use crate::pose::ambiguity::AmbiguityRule;
-use crate::record::csv::CsvRecorder;
 use crate::record::metrics::{median, percentile, RunSummary};
 use crate::record::{plots, FrameRecord};
+use crate::runner::StopReason;
 
 /// The paper's figures for one system (method.md §3).
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -129,6 +133,8 @@ pub struct ExperimentReport {
     pub landings_per_system: u32,
     /// Steady wind, m/s.
     pub wind_mps: f64,
+    /// Landings read back from `--out` (`--resume`) instead of flown.
+    pub resumed_landings: usize,
     /// Results per system name, in the paper's order.
     pub systems: Vec<(&'static str, SystemRows)>,
 }
@@ -150,9 +156,63 @@ impl Pipelines {
     }
 }
 
+/// One landing, flown now or read back: its `fly --json` report, the report's fields the
+/// summary needs, and its records.
 struct Landing {
-    report: FlyReport,
+    report: serde_json::Value,
+    outcome: Outcome,
     records: Vec<FrameRecord>,
+}
+
+/// The fields of a landing's report that the results are made of.
+#[derive(Deserialize)]
+struct Outcome {
+    on_pad: bool,
+    touchdown_error_m: Option<f64>,
+    airframe_touchdown_error_m: Option<f64>,
+    time_to_land_s: Option<f64>,
+    pad_losses: u32,
+}
+
+impl Landing {
+    fn new(report: serde_json::Value, records: Vec<FrameRecord>) -> anyhow::Result<Landing> {
+        let outcome = Outcome::deserialize(&report).context("a landing's report")?;
+        Ok(Landing {
+            report,
+            outcome,
+            records,
+        })
+    }
+}
+
+/// The directory name of a system's landings by one pipeline.
+fn group_name(kind: Kind, flown: Flown) -> String {
+    match flown {
+        Flown::Ours => kind.name().to_string(),
+        Flown::Papers => format!("{}-papers", kind.name()),
+    }
+}
+
+/// The arguments that fix the landings, as stored beside them.
+fn manifest(args: &ExperimentArgs) -> store::Manifest {
+    let cli_name = |v: Option<clap::builder::PossibleValue>| {
+        v.map_or_else(String::new, |p| p.get_name().to_string())
+    };
+    store::Manifest {
+        fiducial_lander: env!("CARGO_PKG_VERSION").to_string(),
+        marker: match args.marker {
+            super::args::MarkerSelection::All => "all".into(),
+            super::args::MarkerSelection::One(k) => k.name().into(),
+        },
+        landings: args.landings,
+        latency: args.latency.name().into(),
+        seed: args.seed,
+        start_distance_m: args.start_distance_m,
+        wind_mps: args.wind.wind_mps,
+        ambiguity: cli_name(args.ambiguity.to_possible_value()),
+        no_camera_attitude: args.no_camera_attitude,
+        pipeline: cli_name(args.pipeline.to_possible_value()),
+    }
 }
 
 fn signalled(interrupt: Option<&AtomicUsize>) -> Option<i32> {
@@ -175,6 +235,12 @@ fn landing_args(args: &ExperimentArgs, kind: Kind, flown: Flown, i: u32) -> FlyA
     }
 }
 
+/// Which landing of the experiment: its system, pipeline and index.
+type Work = (Kind, Flown, u32);
+
+/// A landing's place while the experiment runs: `None` until it is read back or has ended.
+type Slot = Option<anyhow::Result<Landing>>;
+
 /// Runs the experiment, prints its table (or JSON) and writes `--out`.
 ///
 /// # Errors
@@ -184,6 +250,51 @@ pub fn run(
     interrupt: Option<&AtomicUsize>,
     terminal: &indicatif::MultiProgress,
 ) -> anyhow::Result<ExperimentReport> {
+    let jobs = check(args)?;
+    let resuming = match &args.out {
+        Some(dir) => {
+            super::fly::prepare_dir("--out", dir)?;
+            store::open(dir, &manifest(args), args.resume)?
+        }
+        None => false,
+    };
+    let kinds = args.marker.kinds();
+    let flown = args.pipeline.flown();
+    let work: Vec<Work> = kinds
+        .iter()
+        .flat_map(|&k| {
+            flown
+                .iter()
+                .flat_map(move |&f| (0..args.landings).map(move |i| (k, f, i)))
+        })
+        .collect();
+    let slots = match (resuming, &args.out) {
+        (true, Some(dir)) => read_back(args, dir, &work)?,
+        _ => (0..work.len()).map(|_| None).collect(),
+    };
+    let resumed_landings = slots.iter().filter(|s| s.is_some()).count();
+    let slots = fly_missing(args, &work, slots, jobs, interrupt, terminal);
+    let stored = |slots: &[Slot]| {
+        let done = slots.iter().filter(|s| matches!(s, Some(Ok(_)))).count();
+        stored_note(args, done, slots.len())
+    };
+    if slots.iter().any(Option::is_none) {
+        let signal = signalled(interrupt).expect("only a signal leaves a landing unflown");
+        return Err(anyhow::Error::new(super::Interrupted(signal)).context(stored(&slots)));
+    }
+    let note = stored(&slots);
+    let mut landings: Vec<Landing> = Vec::with_capacity(work.len());
+    for r in slots {
+        landings.push(
+            r.expect("no landing is left unflown")
+                .context(note.clone())?,
+        );
+    }
+    results(args, &landings, resumed_landings)
+}
+
+/// The usage checks `clap` cannot make; returns the number of jobs.
+fn check(args: &ExperimentArgs) -> anyhow::Result<usize> {
     if args.landings == 0 {
         return Err(UsageError("--landings must be at least 1".into()).into());
     }
@@ -200,27 +311,51 @@ pub fn run(
         ))
         .into());
     }
-    if let Some(dir) = &args.out {
-        super::fly::prepare_dir("--out", dir)?;
+    match args.jobs {
+        Some(0) => Err(UsageError("--jobs must be at least 1".into()).into()),
+        Some(n) => Ok(n),
+        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),
     }
-    let jobs = match args.jobs {
-        Some(0) => return Err(UsageError("--jobs must be at least 1".into()).into()),
-        Some(n) => n,
-        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
-    };
-    let kinds = args.marker.kinds();
-    let flown = args.pipeline.flown();
-    let work: Vec<(Kind, Flown, u32)> = kinds
-        .iter()
-        .flat_map(|&k| {
-            flown
-                .iter()
-                .flat_map(move |&f| (0..args.landings).map(move |i| (k, f, i)))
-        })
-        .collect();
-    let results: Mutex<Vec<Option<anyhow::Result<Landing>>>> =
-        Mutex::new((0..work.len()).map(|_| None).collect());
-    let next = AtomicUsize::new(0);
+}
+
+/// The landings `dir` already holds (`--resume`), each in its place in `work`.
+fn read_back(args: &ExperimentArgs, dir: &Path, work: &[Work]) -> anyhow::Result<Vec<Slot>> {
+    let mut slots = Vec::with_capacity(work.len());
+    for &(kind, f, i) in work {
+        let a = landing_args(args, kind, f, i);
+        let expected = store::Expected {
+            marker: kind.name(),
+            seed: a.seed,
+            pad_yaw_deg: a.pad_yaw_deg,
+        };
+        let group = group_name(kind, f);
+        let slot = match store::load(dir, &group, i, &expected)? {
+            Some((report, records)) => {
+                Some(Ok(Landing::new(report, records).with_context(|| {
+                    let path = store::report_path(dir, &group, i);
+                    format!(
+                        "--resume: {}; remove it to fly that landing again",
+                        path.display()
+                    )
+                })?))
+            }
+            None => None,
+        };
+        slots.push(slot);
+    }
+    Ok(slots)
+}
+
+/// Flies every landing whose slot is empty, `jobs` at a time, until done or signalled.
+fn fly_missing(
+    args: &ExperimentArgs,
+    work: &[Work],
+    slots: Vec<Slot>,
+    jobs: usize,
+    interrupt: Option<&AtomicUsize>,
+    terminal: &indicatif::MultiProgress,
+) -> Vec<Slot> {
+    let todo: Vec<usize> = (0..work.len()).filter(|&n| slots[n].is_none()).collect();
     let bar = terminal.add(indicatif::ProgressBar::new(work.len() as u64));
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -229,19 +364,22 @@ pub fn run(
         .expect("a valid template")
         .progress_chars("=> "),
     );
+    bar.set_position((work.len() - todo.len()) as u64);
+    let results = Mutex::new(slots);
+    let next = AtomicUsize::new(0);
     std::thread::scope(|s| {
-        for _ in 0..jobs.min(work.len()) {
+        for _ in 0..jobs.min(todo.len()) {
             s.spawn(|| loop {
                 if signalled(interrupt).is_some() {
                     break;
                 }
-                let n = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&(kind, f, i)) = work.get(n) else {
+                let Some(&n) = todo.get(next.fetch_add(1, Ordering::Relaxed)) else {
                     break;
                 };
-                let outcome = fly_recorded(&landing_args(args, kind, f, i), None, interrupt)
-                    .map(|(report, records)| Landing { report, records })
-                    .with_context(|| format!("{kind} landing {}", i + 1));
+                let (kind, f, i) = work[n];
+                let Some(outcome) = fly_one(args, kind, f, i, interrupt) else {
+                    break;
+                };
                 bar.set_message(kind.name());
                 bar.inc(1);
                 results.lock().expect("no worker panicked holding the lock")[n] = Some(outcome);
@@ -249,16 +387,17 @@ pub fn run(
         }
     });
     bar.finish_and_clear();
-    if let Some(signal) = signalled(interrupt) {
-        return Err(super::Interrupted(signal).into());
-    }
-    let mut landings: Vec<Landing> = Vec::with_capacity(work.len());
-    for r in results.into_inner().expect("workers finished") {
-        landings.push(r.expect("every job ran")?);
-    }
+    results.into_inner().expect("workers finished")
+}
 
-    let per_group = args.landings as usize;
-    let mut groups = landings.chunks(per_group);
+/// Summarises the landings (in `work`'s order) and writes `--out`'s files.
+fn results(
+    args: &ExperimentArgs,
+    landings: &[Landing],
+    resumed_landings: usize,
+) -> anyhow::Result<ExperimentReport> {
+    let kinds = args.marker.kinds();
+    let mut groups = landings.chunks(args.landings as usize);
     let mut systems = Vec::with_capacity(kinds.len());
     let mut errors: Vec<(String, Vec<f64>)> = Vec::new();
     for kind in &kinds {
@@ -267,17 +406,18 @@ pub fn run(
             papers_pipeline: None,
             paper: paper_figures(*kind),
         };
-        for f in flown {
+        for f in args.pipeline.flown() {
             let group = groups.next().expect("one group per system and pipeline");
-            let (slot, dir_name) = match f {
-                Flown::Ours => (&mut rows.ours, kind.name().to_string()),
-                Flown::Papers => (&mut rows.papers_pipeline, format!("{}-papers", kind.name())),
+            let slot = match f {
+                Flown::Ours => &mut rows.ours,
+                Flown::Papers => &mut rows.papers_pipeline,
             };
             *slot = Some(summarise(group));
+            let dir_name = group_name(*kind, *f);
             if let Some(dir) = &args.out {
                 write_system(&dir.join(&dir_name), group)?;
             }
-            let touchdowns = group.iter().filter_map(|l| l.report.touchdown_error_m);
+            let touchdowns = group.iter().filter_map(|l| l.outcome.touchdown_error_m);
             errors.push((dir_name, touchdowns.collect()));
         }
         systems.push((kind.name(), rows));
@@ -288,44 +428,93 @@ pub fn run(
         realism: scenario.pipeline.describe(),
         landings_per_system: args.landings,
         wind_mps: args.wind.wind_mps,
+        resumed_landings,
         systems,
     };
     if let Some(dir) = &args.out {
-        let named: Vec<(&str, Vec<f64>)> = errors
-            .iter()
-            .map(|(n, e)| (n.as_str(), e.clone()))
-            .collect();
-        plots::touchdown_distribution_png(&named, dir.join("touchdown_distribution.png"))?;
-        let rates: Vec<plots::RateRow<'_>> = report
-            .systems
-            .iter()
-            .map(|(name, r)| {
-                let rate = |s: &Option<SystemResult>| s.as_ref().and_then(|s| s.discontinuity_rate);
-                let precursor = r.paper.map(|p| p.discontinuity_rate);
-                (*name, [precursor, rate(&r.papers_pipeline), rate(&r.ours)])
-            })
-            .collect();
-        plots::discontinuity_rates_png(&rates, dir.join("discontinuity_rates.png"))?;
-        let json = serde_json::to_string_pretty(&json_value(&report))?;
-        let path = dir.join("results.json");
-        crate::atomic_file::write(&path, json.as_bytes())
-            .with_context(|| format!("writing {}", path.display()))?;
+        write_figures(dir, &report, &errors)?;
     }
     Ok(report)
+}
+
+/// The experiment's own figures and `results.json`.
+fn write_figures(
+    dir: &Path,
+    report: &ExperimentReport,
+    errors: &[(String, Vec<f64>)],
+) -> anyhow::Result<()> {
+    let named: Vec<(&str, Vec<f64>)> = errors
+        .iter()
+        .map(|(n, e)| (n.as_str(), e.clone()))
+        .collect();
+    plots::touchdown_distribution_png(&named, dir.join("touchdown_distribution.png"))?;
+    let rates: Vec<plots::RateRow<'_>> = report
+        .systems
+        .iter()
+        .map(|(name, r)| {
+            let rate = |s: &Option<SystemResult>| s.as_ref().and_then(|s| s.discontinuity_rate);
+            let precursor = r.paper.map(|p| p.discontinuity_rate);
+            (*name, [precursor, rate(&r.papers_pipeline), rate(&r.ours)])
+        })
+        .collect();
+    plots::discontinuity_rates_png(&rates, dir.join("discontinuity_rates.png"))?;
+    let json = serde_json::to_string_pretty(&json_value(report))?;
+    let path = dir.join("results.json");
+    crate::atomic_file::write(&path, json.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Flies one landing and stores it under `--out`; `None` when a signal stopped it (it is not
+/// stored, so `--resume` flies it again).
+fn fly_one(
+    args: &ExperimentArgs,
+    kind: Kind,
+    flown: Flown,
+    i: u32,
+    interrupt: Option<&AtomicUsize>,
+) -> Option<anyhow::Result<Landing>> {
+    let (report, records) = match fly_recorded(&landing_args(args, kind, flown, i), None, interrupt)
+    {
+        Ok(flight) => flight,
+        Err(e) => return Some(Err(e.context(format!("{kind} landing {}", i + 1)))),
+    };
+    if let StopReason::Interrupted(_) = report.stop {
+        return None;
+    }
+    let landing = (|| {
+        if let Some(dir) = &args.out {
+            store::save(dir, &group_name(kind, flown), i, &report, &records)?;
+        }
+        Landing::new(serde_json::to_value(&report)?, records)
+    })();
+    Some(landing.with_context(|| format!("{kind} landing {}", i + 1)))
+}
+
+/// Where the landings that ended are, for an error that stops the experiment.
+fn stored_note(args: &ExperimentArgs, done: usize, total: usize) -> String {
+    match &args.out {
+        Some(dir) => format!(
+            "{done} of {total} landings are stored in {}; the same command with --resume flies \
+             the other {}",
+            dir.display(),
+            total - done
+        ),
+        None => format!("{done} of {total} landings had ended; without --out none was stored"),
+    }
 }
 
 fn summarise(group: &[Landing]) -> SystemResult {
     let errors: Vec<f64> = group
         .iter()
-        .filter_map(|l| l.report.touchdown_error_m)
+        .filter_map(|l| l.outcome.touchdown_error_m)
         .collect();
     let airframe: Vec<f64> = group
         .iter()
-        .filter_map(|l| l.report.airframe_touchdown_error_m)
+        .filter_map(|l| l.outcome.airframe_touchdown_error_m)
         .collect();
     let times: Vec<f64> = group
         .iter()
-        .filter_map(|l| l.report.time_to_land_s)
+        .filter_map(|l| l.outcome.time_to_land_s)
         .collect();
     let pooled: Vec<FrameRecord> = group
         .iter()
@@ -334,41 +523,34 @@ fn summarise(group: &[Landing]) -> SystemResult {
     let summary = RunSummary::from_records(&pooled);
     SystemResult {
         landings: group.len(),
-        on_pad: group.iter().filter(|l| l.report.on_pad).count(),
+        on_pad: group.iter().filter(|l| l.outcome.on_pad).count(),
         touchdown_error_m: Spread::of(&errors),
         airframe_touchdown_error_m: Spread::of(&airframe),
         wrong_candidate_rate: summary.wrong_candidate_rate,
         discontinuity_rate: summary.discontinuity_rate,
         detect_hz: summary.detect_hz,
         time_to_land_s: median(&times).map(|median| Median { median }),
-        pad_losses: group.iter().map(|l| l.report.pad_losses).sum(),
+        pad_losses: group.iter().map(|l| l.outcome.pad_losses).sum(),
     }
 }
 
-/// Per-landing CSV records, and the paper's figures for a representative landing (the one with
-/// the median touchdown error) and for the landing with the most orientation jumps.
+/// Every landing's report in one file, and the paper's figures for a representative landing (the
+/// one with the median touchdown error) and for the landing with the most orientation jumps; the
+/// landings' own files were written as they ended ([`store::save`]).
 fn write_system(dir: &Path, group: &[Landing]) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("--out: creating {}", dir.display()))?;
-    for (i, l) in group.iter().enumerate() {
-        let mut csv = CsvRecorder::create(dir.join(format!("landing-{:02}.csv", i + 1)))?;
-        for r in &l.records {
-            csv.write(r)?;
-        }
-        csv.finish()?;
-    }
     // Each landing's report (touchdown, the commit's truth, phases), for diagnosing one.
-    let reports: Vec<&FlyReport> = group.iter().map(|l| &l.report).collect();
+    let reports: Vec<&serde_json::Value> = group.iter().map(|l| &l.report).collect();
     let path = dir.join("landings.json");
     crate::atomic_file::write(&path, serde_json::to_string_pretty(&reports)?.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     let mut by_error: Vec<&Landing> = group
         .iter()
-        .filter(|l| l.report.touchdown_error_m.is_some())
+        .filter(|l| l.outcome.touchdown_error_m.is_some())
         .collect();
     by_error.sort_by(|a, b| {
-        a.report
+        a.outcome
             .touchdown_error_m
-            .partial_cmp(&b.report.touchdown_error_m)
+            .partial_cmp(&b.outcome.touchdown_error_m)
             .expect("finite")
     });
     let representative = by_error
@@ -405,6 +587,7 @@ pub fn json_value(report: &ExperimentReport) -> serde_json::Value {
         "realism": report.realism,
         "landings_per_system": report.landings_per_system,
         "wind_mps": report.wind_mps,
+        "resumed_landings": report.resumed_landings,
         "systems": systems,
     })
 }
@@ -416,6 +599,15 @@ pub fn table(report: &ExperimentReport) -> String {
         "{} landings per system and pipeline, latency {}, wind {} m/s\nsimulator: {}\n\n",
         report.landings_per_system, report.latency, report.wind_mps, report.realism
     );
+    if report.resumed_landings > 0 {
+        out.insert_str(
+            0,
+            &format!(
+                "({} landings read back from --out, the others flown now)\n",
+                report.resumed_landings
+            ),
+        );
+    }
     let row = |cells: [&str; 9]| {
         format!(
             "{:<16} {:<10} {:>7} {:>24} {:>7} {:>13} {:>9} {:>7} {:>6}\n",
