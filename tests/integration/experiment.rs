@@ -102,6 +102,14 @@ fn outcomes_do_not_depend_on_jobs_and_out_writes_the_figures() {
     }
     let landings = std::fs::read_to_string(dir.join("whycode/landings.json")).expect("written");
     let landings: serde_json::Value = serde_json::from_str(&landings).expect("JSON");
+    let first_field = landings[0]
+        .as_object()
+        .and_then(|o| o.keys().next().cloned());
+    assert_eq!(
+        first_field.as_deref(),
+        Some("backend"),
+        "fly --json's field order"
+    );
     let commit = &landings[0]["commit_error_m"];
     assert!(commit.as_f64().is_some_and(|e| e < 0.2), "{landings}");
     // The directory is this experiment's: not flown over, not resumed with other arguments.

@@ -5,6 +5,12 @@
 //! in parallel, each fully determined by its seed, so the outcomes do not depend on `--jobs`
 //! (detection times are measured, and do). With `--out`, each landing is stored as it ends
 //! ([`store`]), and `--resume` flies only the landings a directory lacks.
+//!
+//! Owns the work list, the workers, the per-system summary and `--out`'s figures; refuses to
+//! summarise an experiment with a landing missing (a signal) or failed. The design decision a
+//! reader may question: a landing's report is held as the JSON `fly --json` prints, and the
+//! summary reads its fields from there, so a landing flown now and one read back from `--out`
+//! take one path to the table.
 
 pub mod store;
 
@@ -276,10 +282,14 @@ pub fn run(
     let slots = fly_missing(args, &work, slots, jobs, interrupt, terminal);
     let stored = |slots: &[Slot]| {
         let done = slots.iter().filter(|s| matches!(s, Some(Ok(_)))).count();
-        stored_note(args, done, slots.len())
+        let failed = slots.iter().filter(|s| matches!(s, Some(Err(_)))).count();
+        stored_note(args, done, failed, slots.len())
     };
     if slots.iter().any(Option::is_none) {
         let signal = signalled(interrupt).expect("only a signal leaves a landing unflown");
+        for failed in slots.iter().flatten().filter_map(|s| s.as_ref().err()) {
+            tracing::error!("{failed:#}");
+        }
         return Err(anyhow::Error::new(super::Interrupted(signal)).context(stored(&slots)));
     }
     let note = stored(&slots);
@@ -331,13 +341,10 @@ fn read_back(args: &ExperimentArgs, dir: &Path, work: &[Work]) -> anyhow::Result
         let group = group_name(kind, f);
         let slot = match store::load(dir, &group, i, &expected)? {
             Some((report, records)) => {
-                Some(Ok(Landing::new(report, records).with_context(|| {
-                    let path = store::report_path(dir, &group, i);
-                    format!(
-                        "--resume: {}; remove it to fly that landing again",
-                        path.display()
-                    )
-                })?))
+                let path = store::report_path(dir, &group, i);
+                let landing =
+                    Landing::new(report, records).with_context(|| store::not_a_report(&path))?;
+                Some(Ok(landing))
             }
             None => None,
         };
@@ -356,15 +363,7 @@ fn fly_missing(
     terminal: &indicatif::MultiProgress,
 ) -> Vec<Slot> {
     let todo: Vec<usize> = (0..work.len()).filter(|&n| slots[n].is_none()).collect();
-    let bar = terminal.add(indicatif::ProgressBar::new(work.len() as u64));
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} landings {msg}",
-        )
-        .expect("a valid template")
-        .progress_chars("=> "),
-    );
-    bar.set_position((work.len() - todo.len()) as u64);
+    let bar = progress_bar(terminal, work.len(), work.len() - todo.len());
     let results = Mutex::new(slots);
     let next = AtomicUsize::new(0);
     std::thread::scope(|s| {
@@ -388,6 +387,24 @@ fn fly_missing(
     });
     bar.finish_and_clear();
     results.into_inner().expect("workers finished")
+}
+
+/// The experiment's progress bar, `done` of `total` landings already there.
+fn progress_bar(
+    terminal: &indicatif::MultiProgress,
+    total: usize,
+    done: usize,
+) -> indicatif::ProgressBar {
+    let bar = terminal.add(indicatif::ProgressBar::new(total as u64));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} landings {msg}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(done as u64);
+    bar
 }
 
 /// Summarises the landings (in `work`'s order) and writes `--out`'s files.
@@ -491,16 +508,20 @@ fn fly_one(
 }
 
 /// Where the landings that ended are, for an error that stops the experiment.
-fn stored_note(args: &ExperimentArgs, done: usize, total: usize) -> String {
-    match &args.out {
-        Some(dir) => format!(
-            "{done} of {total} landings are stored in {}; the same command with --resume flies \
-             the other {}",
-            dir.display(),
-            total - done
-        ),
-        None => format!("{done} of {total} landings had ended; without --out none was stored"),
-    }
+fn stored_note(args: &ExperimentArgs, done: usize, failed: usize, total: usize) -> String {
+    let Some(dir) = &args.out else {
+        return format!("{done} of {total} landings had ended; without --out none was stored");
+    };
+    let again = match failed {
+        0 => "",
+        _ => " (a landing that failed on its seed may fail the same way again)",
+    };
+    format!(
+        "{done} of {total} landings are stored in {}; the same command with --resume flies the \
+         other {}{again}",
+        dir.display(),
+        total - done
+    )
 }
 
 fn summarise(group: &[Landing]) -> SystemResult {

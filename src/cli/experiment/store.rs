@@ -65,14 +65,26 @@ const FLAGS: [(&str, &str); 10] = [
 ];
 
 impl Manifest {
-    /// The first argument in which `stored` differs from this command's, in words.
+    /// How the experiment `stored` differs from this command's, in words (the first field in
+    /// [`FLAGS`]' order), or `None` when they are the same.
     fn difference(&self, stored: &Manifest) -> Option<String> {
         let (ours, theirs) = (to_map(self), to_map(stored));
         FLAGS.iter().find_map(|&(key, flag)| {
             let (a, b) = (ours.get(key), theirs.get(key));
             (a != b).then(|| {
                 let show = |v: Option<&serde_json::Value>| v.map_or("-".into(), |v| v.to_string());
-                format!("{flag} {} (this command: {})", show(b), show(a))
+                match key {
+                    "fiducial_lander" => format!(
+                        "version {} of this program (this one is {}); resume it with that build",
+                        show(b),
+                        show(a)
+                    ),
+                    _ => format!(
+                        "{flag} {} (this command: {}); run it with the same arguments",
+                        show(b),
+                        show(a)
+                    ),
+                }
             })
         })
     }
@@ -99,9 +111,13 @@ pub fn open(dir: &Path, manifest: &Manifest, resume: bool) -> anyhow::Result<boo
         Err(e) => return Err(e).with_context(|| format!("--out: reading {}", path.display())),
     };
     let Some(text) = text else {
-        let json = serde_json::to_string_pretty(manifest)?;
-        crate::atomic_file::write(&path, json.as_bytes())
-            .with_context(|| format!("--out: writing {}", path.display()))?;
+        if resume {
+            tracing::warn!(
+                "--resume: {} holds no experiment ({MANIFEST}); starting it",
+                dir.display()
+            );
+        }
+        create(&path, manifest)?;
         return Ok(false);
     };
     if !resume {
@@ -121,13 +137,28 @@ pub fn open(dir: &Path, manifest: &Manifest, resume: bool) -> anyhow::Result<boo
     })?;
     if let Some(diff) = manifest.difference(&stored) {
         return Err(UsageError(format!(
-            "--resume: the experiment in {} was flown with {diff}; run it with the same \
-             arguments, or choose another --out",
+            "--resume: the experiment in {} was flown with {diff}, or choose another --out",
             dir.display()
         ))
         .into());
     }
     Ok(true)
+}
+
+/// Writes a new manifest; refuses to replace one, so that of two runs started on one directory
+/// at once only one starts the experiment there.
+fn create(path: &Path, manifest: &Manifest) -> anyhow::Result<()> {
+    use std::io::Write;
+    let json = serde_json::to_string_pretty(manifest)?;
+    let written = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(path)
+        .and_then(|mut f| {
+            f.write_all(json.as_bytes())?;
+            f.sync_all()
+        });
+    written.with_context(|| format!("--out: writing {}", path.display()))
 }
 
 /// Where landing `index` (0-based) of `group` keeps its records and its report.
@@ -164,6 +195,17 @@ pub fn save(
     let json = serde_json::to_string_pretty(report)?;
     crate::atomic_file::write(&json_path, json.as_bytes())
         .with_context(|| format!("--out: writing {}", json_path.display()))
+}
+
+/// What to do about a stored landing that cannot be used.
+const REMOVE_HINT: &str = "remove it to fly that landing again";
+
+/// The error context of a stored report that cannot be read as one.
+pub fn not_a_report(path: &Path) -> String {
+    format!(
+        "--resume: {} is not a landing's report; {REMOVE_HINT}",
+        path.display()
+    )
 }
 
 /// What a stored landing must be: the system, seed and pad yaw this command gives it.
@@ -204,30 +246,20 @@ pub fn load(
             return Err(e).with_context(|| format!("--resume: reading {}", json_path.display()))
         }
     };
-    let remove_hint = "remove it to fly that landing again";
-    let report: serde_json::Value = serde_json::from_str(&text).with_context(|| {
-        format!(
-            "--resume: {} is not a landing's report; {remove_hint}",
-            json_path.display()
-        )
-    })?;
-    let id: Identity = serde_json::from_value(report.clone()).with_context(|| {
-        format!(
-            "--resume: {} is not a landing's report; {remove_hint}",
-            json_path.display()
-        )
-    })?;
+    let not_a_report = || not_a_report(&json_path);
+    let report: serde_json::Value = serde_json::from_str(&text).with_context(not_a_report)?;
+    let id = Identity::deserialize(&report).with_context(not_a_report)?;
     if id.marker != expected.marker
         || id.seed != expected.seed
         || id.pad_yaw_deg != Some(expected.pad_yaw_deg)
     {
         anyhow::bail!(
-            "--resume: {} is the landing of {} with seed {} and pad yaw {:?} deg, where this \
-             experiment flies {} with seed {} and pad yaw {} deg; {remove_hint}",
+            "--resume: {} is the landing of {} with seed {} and pad yaw {} deg, where this \
+             experiment flies {} with seed {} and pad yaw {} deg; {REMOVE_HINT}",
             json_path.display(),
             id.marker,
             id.seed,
-            id.pad_yaw_deg,
+            id.pad_yaw_deg.map_or("-".into(), |y| y.to_string()),
             expected.marker,
             expected.seed,
             expected.pad_yaw_deg
@@ -235,7 +267,7 @@ pub fn load(
     }
     let records = read_records(&csv_path).with_context(|| {
         format!(
-            "--resume: the records of {}; remove the report to fly that landing again",
+            "--resume: the records of {}; remove that report to fly the landing again",
             json_path.display()
         )
     })?;
@@ -267,6 +299,16 @@ mod tests {
     }
 
     #[test]
+    fn every_manifest_field_has_its_flag() {
+        let keys: Vec<String> = to_map(&manifest()).keys().cloned().collect();
+        let flags: Vec<&str> = FLAGS.iter().map(|&(k, _)| k).collect();
+        assert_eq!(
+            keys, flags,
+            "a new field must be compared, and named by its flag"
+        );
+    }
+
+    #[test]
     fn a_directory_holds_one_experiment_and_a_difference_is_named() {
         let dir = TempDir::new("store_open");
         assert!(!open(dir.path(), &manifest(), false).expect("a fresh directory"));
@@ -285,6 +327,15 @@ mod tests {
         assert!(crate::cli::is_usage_error(&e));
         let e = message(e);
         assert!(e.contains("--wind-mps 0.0 (this command: 3.0)"), "{e}");
+        let newer = Manifest {
+            fiducial_lander: "9.9.9".into(),
+            ..manifest()
+        };
+        let e = message(open(dir.path(), &newer, true).expect_err("another build"));
+        assert!(
+            e.contains("version \"0.1.0\"") && e.contains("that build"),
+            "{e}"
+        );
         // The first difference in the flags' order is the one named.
         let other = Manifest {
             seed: 7,
