@@ -525,18 +525,12 @@ fn stored_note(args: &ExperimentArgs, done: usize, failed: usize, total: usize) 
 }
 
 fn summarise(group: &[Landing]) -> SystemResult {
-    let errors: Vec<f64> = group
-        .iter()
-        .filter_map(|l| l.outcome.touchdown_error_m)
-        .collect();
-    let airframe: Vec<f64> = group
-        .iter()
-        .filter_map(|l| l.outcome.airframe_touchdown_error_m)
-        .collect();
-    let times: Vec<f64> = group
-        .iter()
-        .filter_map(|l| l.outcome.time_to_land_s)
-        .collect();
+    let values = |field: fn(&Outcome) -> Option<f64>| -> Vec<f64> {
+        group.iter().filter_map(|l| field(&l.outcome)).collect()
+    };
+    let errors = values(|o| o.touchdown_error_m);
+    let airframe = values(|o| o.airframe_touchdown_error_m);
+    let times = values(|o| o.time_to_land_s);
     let pooled: Vec<FrameRecord> = group
         .iter()
         .flat_map(|l| l.records.iter().cloned())
